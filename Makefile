@@ -10,7 +10,7 @@ RESUME ?= 0
 MPYC   ?= 0
 CONFIG ?=
 
-.PHONY: help setup test test-mpy test-py lint format bench demo eval flash install-service clean
+.PHONY: help setup test test-fast test-mpy lint docs format bench demo eval flash install-service clean
 
 help:            ## list the targets
 	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*##/\t/'
@@ -28,12 +28,20 @@ test: setup      ## portable tests on MicroPython, then all tests on CPython
 	$(MPY) -X heapsize=64M tests/mpy_run.py
 	$(PY) -m pytest -q
 
+test-fast: setup ## the inner loop: MicroPython side, then pytest without the slow scenario runs
+	$(MPY) -X heapsize=64M tests/mpy_run.py
+	$(PY) -m pytest -q -m "not slow"
+
 test-mpy: setup  ## only the MicroPython side
 	$(MPY) -X heapsize=64M tests/mpy_run.py
 
-lint: setup      ## ruff check and format check
+lint: setup      ## ruff check, format check, settings tables in docs/ match the code
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
+	$(PY) -m tools.settings_doc --check
+
+docs: setup      ## regenerate the settings tables in docs/ from the settings definitions
+	$(PY) -m tools.settings_doc
 
 format: setup    ## apply ruff format
 	$(PY) -m ruff format .
