@@ -1,32 +1,93 @@
-"""Every estimator by name, built from its settings section (host)."""
+"""Every estimator, written once: name, factory, settings section, what pi.tune can fit (host).
+
+Each row of MODELS is a Model; everything that picks an estimator by name (the supervisor, pi.replay,
+pi.tune, the simulator's report, the benches) goes through here, so a new estimator is one row.
+"""
 
 from pi.baselines import ImuOnly, VisionOnly
 from pi.ekf import Ekf
-from pi.settings import filter_settings, thesis_settings
+from pi.settings import FILTER, THESIS, section
 from pi.thesis import ThesisEkf
 
-MODELS = ("ekf", "ekf_thesis", "vision_only", "imu_only")
+
+class Model:
+    """One estimator: build(settings) -> Filter; its settings section (TOML name and table).
+
+    tunable: {setting: (lower, upper, log scale)} that pi.tune may fit; tune_default: the names it
+    fits when --params is not given; tune_fixed: settings forced while tuning (a gate would make
+    the criterion jump). uses_imu: False if the estimator ignores the IMU (the supervisor need not
+    hold the robot when the IMU stream is lost).
+    """
+
+    def __init__(self, name, build, section, table, tunable=None, tune_default=(), tune_fixed=None,
+                 uses_imu=True):  # fmt: skip
+        self.name = name
+        self.uses_imu = uses_imu
+        self.build = build
+        self.section = section
+        self.table = table
+        self.tunable = dict(tunable or {})
+        self.tune_default = tuple(tune_default)
+        self.tune_fixed = dict(tune_fixed or {})
+
+
+# fmt: off
+_TABLE = (
+    Model("ekf", Ekf, "filter", FILTER,
+          tunable={
+              "cam_delay": (0.0, 0.6, False),
+              "accel_noise": (2.0, 2000.0, True),
+              "cam_sigma_scale": (0.1, 20.0, True),
+              "cam_time_sigma": (0.001, 0.2, True),
+              "slip_frac": (0.01, 2.0, True),
+              "imu_yaw_noise": (1e-4, 0.1, True),
+          },
+          tune_default=("cam_delay", "accel_noise", "cam_sigma_scale", "cam_time_sigma"),
+          tune_fixed={"gate": 100.0, "reinit_after": 1000}),
+    Model("ekf_thesis", ThesisEkf, "thesis", THESIS,
+          tunable={
+              "q_pos": (1e-4, 1e3, True),
+              "q_vel": (1e-4, 1e3, True),
+              "r_loc": (0.1, 1e4, True),
+              "r_rot": (1e-7, 1e-1, True),
+          },
+          tune_default=("q_pos", "q_vel", "r_loc", "r_rot")),
+    Model("vision_only", lambda s: VisionOnly(), "filter", FILTER, uses_imu=False),
+    Model("imu_only", lambda s: ImuOnly(s.imu_x, s.imu_y), "filter", FILTER),
+)
+# fmt: on
+
+BY_NAME = {m.name: m for m in _TABLE}
+MODELS = tuple(m.name for m in _TABLE)
+
+
+def get(name):
+    """The Model called name; ValueError naming the choices otherwise."""
+    try:
+        return BY_NAME[name]
+    except KeyError:
+        raise ValueError("unknown model %r (one of %s)" % (name, ", ".join(MODELS))) from None
+
+
+def section_of(name):
+    """The TOML section (e.g. 'filter', 'thesis') holding model name's settings."""
+    return get(name).section
 
 
 def settings_for(name, overrides=None):
     """Validated settings of model name; overrides: a dict (one TOML section)."""
-    if name == "ekf_thesis":
-        return thesis_settings(overrides)
-    return filter_settings(overrides)
+    m = get(name)
+    return section(m.table, overrides, m.section)
+
+
+def from_config(name, cfg):
+    """Validated settings of model name from a parsed TOML config (dict of sections)."""
+    return settings_for(name, (cfg or {}).get(section_of(name)))
 
 
 def make(name, overrides=None):
     """A fresh estimator; raises ValueError for an unknown name or a bad setting."""
-    s = settings_for(name, overrides)
-    if name == "ekf":
-        return Ekf(s)
-    if name == "ekf_thesis":
-        return ThesisEkf(s)
-    if name == "vision_only":
-        return VisionOnly()
-    if name == "imu_only":
-        return ImuOnly(s.imu_x, s.imu_y)
-    raise ValueError("unknown model %r (one of %s)" % (name, ", ".join(MODELS)))
+    return get(name).build(settings_for(name, overrides))
 
 
 def settings_dict(s):

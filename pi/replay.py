@@ -1,6 +1,6 @@
 """Re-run an estimator on a recorded event log (host).
 
-    python -m pi.replay LOG [--model ekf|ekf_thesis|vision_only|imu_only] [--config FILE]
+    python -m pi.replay LOG [--model NAME (one of pi.models.MODELS)] [--config FILE]
                             [--out CSV] [--plot PNG]
 
 With the log's own model and settings (the default) the replay must reproduce the logged EKF rows
@@ -41,7 +41,7 @@ def main(argv=None):
     )
     ap.add_argument("log", help="event log written by the supervisor or the simulator")
     ap.add_argument("--model", choices=models.MODELS, help="estimator to run (default: the log's)")
-    ap.add_argument("--config", help="TOML file whose [filter] or [thesis] section overrides")
+    ap.add_argument("--config", help="TOML file whose section of the model (pi.models) overrides")
     ap.add_argument("--out", help="write the new estimates as CSV (t, x, y, theta)")
     ap.add_argument("--plot", help="write a PNG of logged vs replayed trajectories")
     args = ap.parse_args(argv)
@@ -59,7 +59,11 @@ def main(argv=None):
         except SettingsError as e:
             print("replay: %s" % e, file=sys.stderr)
             return 2
-        overrides = cfg.get("thesis" if args.model == "ekf_thesis" else "filter", {})
+        try:
+            overrides = cfg.get(models.section_of(args.model or log.model or "ekf"), {})
+        except ValueError as e:
+            print("replay: %s" % e, file=sys.stderr)
+            return 2
     try:
         est = replay(log, args.model, overrides)
     except ValueError as e:
@@ -72,7 +76,7 @@ def main(argv=None):
     if args.out:
         np.savetxt(args.out, est, delimiter=",", header="t,x_mm,y_mm,theta_rad", comments="")
     if args.plot:
-        from sim.plots import trajectory_plot
+        from pi.plots import trajectory_plot
 
         trajectory_plot(
             args.plot, {"logged": np.asarray(log.estimates), "replayed": est}, None, None

@@ -65,7 +65,7 @@ SUPERVISOR = (
     ("marker_id", 1, 0, 1000, "", "our robot's ArUco id; other ids are opponents"),
     ("hmac_key_file", "", None, None, "", "file with the camera datagrams' shared key; '' = none"),
     ("max_pose_age_ms", 400.0, 1.0, 5000.0, "ms", "camera poses older than this are stale"),
-    ("model", "ekf", None, None, "", "ekf | ekf_thesis | vision_only | imu_only"),
+    ("model", "ekf", None, None, "", "estimator: a name in pi.models.MODELS (ekf, ekf_thesis, ...)"),
     ("log_dir", "logs", None, None, "", "event logs are written here, one file per start"),
     ("log_flush_s", 1.0, 0.05, 60.0, "s", "fsync the log at least this often"),
     ("cmd_hz", 50.0, 5.0, 500.0, "Hz", "chassis command rate"),
@@ -83,11 +83,11 @@ SUPERVISOR = (
 
 
 def supervisor_settings(overrides=None):
+    from pi.models import MODELS  # pi.models builds on this module
+
     s = section(SUPERVISOR, overrides, "supervisor")
-    if s.model not in ("ekf", "ekf_thesis", "vision_only", "imu_only"):
-        raise SettingsError(
-            "[supervisor] setting model must be ekf, ekf_thesis, vision_only or imu_only"
-        )
+    if s.model not in MODELS:
+        raise SettingsError("[supervisor] setting model must be one of %s" % ", ".join(MODELS))
     return s
 
 

@@ -71,9 +71,8 @@ class Supervisor:
         self.clock = clock
         self.s = supervisor_settings(cfg.get("supervisor"))
         s = self.s
-        section = "thesis" if s.model == "ekf_thesis" else "filter"
-        self.filter = models.make(s.model, cfg.get(section))
-        fs = models.settings_for(s.model, cfg.get(section))
+        fs = models.from_config(s.model, cfg)
+        self.filter = models.get(s.model).build(fs)
         self.validator = datagram.PoseValidator(read_key(s.hmac_key_file), s.max_pose_age_ms)
         ports = ports or {}
         self.chassis = ports.get("chassis") or BoardPort(
@@ -238,7 +237,7 @@ class Supervisor:
             dt = 1.0 / s.cmd_hz
             self._next_cmd = now + dt
             vx, vy, wz = self._body_target(now)
-            if s.stop_on_imu_loss and self._imu_lost(now) and s.model != "vision_only":
+            if s.stop_on_imu_loss and self._imu_lost(now) and models.get(s.model).uses_imu:
                 vx = vy = wz = 0.0
             if self.chassis.up:
                 self.chassis.link.send(schema.CHASSIS_CMD, (vx, vy, wz))

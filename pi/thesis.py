@@ -4,6 +4,8 @@ State [x, y, theta, vx, vy] at the IMU's point, table frame; control u = R(theta
 constant-velocity transition; B = [[dt^2, 0], [0, dt^2], [0, 0], [dt, 0], [0, dt]] (b_half = 1 uses
 dt^2/2); two separate updates, R_loc for camera positions (translated to the IMU point) and R_rot for
 IMU yaw, each when its sensor reports; no camera delay, no gating, no bias, no zero-velocity update.
+Beside the thesis, it sums the negative log-likelihood of its camera innovations (nll, nll_count),
+the criterion pi.tune minimises; it does not change the estimate.
 Yaw from the quaternion with atan2 (the thesis' equation 24 prints the ratio upside down); the IMU's
 yaw is aligned to the table once, at the first camera pose.
 """
@@ -36,6 +38,8 @@ class ThesisEkf(Filter):
         self._H_loc = np.zeros((2, 5))
         self._H_loc[0, X] = self._H_loc[1, Y] = 1.0
         self._R_loc = np.eye(2) * s.r_loc
+        self.nll = 0.0  # sum of 0.5 (y^T S^-1 y + log det S) over fused camera positions (pi.tune)
+        self.nll_count = 0
 
     def imu(self, t, ax, ay, yaw):
         if not (math.isfinite(ax) and math.isfinite(ay) and math.isfinite(yaw)):
@@ -88,8 +92,14 @@ class ThesisEkf(Filter):
             return True
         H, P = self._H_loc, self.P
         S_ = H @ P @ H.T + self._R_loc
-        K = P @ H.T @ np.linalg.inv(S_)
-        self.x += K @ (np.array([zx, zy]) - H @ self.x)
+        Si = np.linalg.inv(S_)
+        K = P @ H.T @ Si
+        y = np.array([zx, zy]) - H @ self.x
+        sign, logdet = np.linalg.slogdet(S_)
+        if sign > 0:
+            self.nll += 0.5 * (float(y @ Si @ y) + logdet)
+            self.nll_count += 1
+        self.x += K @ y
         self.P = (np.eye(5) - K @ H) @ P
         return True
 

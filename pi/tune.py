@@ -28,23 +28,6 @@ from pi.runner import errors, run
 
 TOO_OLD_COST = 10.0  # NLL charged for a pose the filter could not fuse (behind its horizon)
 
-# name -> (lower, upper, log scale)
-PARAMS = {
-    "cam_delay": (0.0, 0.6, False),
-    "accel_noise": (2.0, 2000.0, True),
-    "cam_sigma_scale": (0.1, 20.0, True),
-    "cam_time_sigma": (0.001, 0.2, True),
-    "slip_frac": (0.01, 2.0, True),
-    "imu_yaw_noise": (1e-4, 0.1, True),
-}
-THESIS_PARAMS = {
-    "q_pos": (1e-4, 1e3, True),
-    "q_vel": (1e-4, 1e3, True),
-    "r_loc": (0.1, 1e4, True),
-    "r_rot": (1e-7, 1e-1, True),
-}
-
-
 def load_truth(log_path):
     """Ground truth (t, x, y, theta) beside a log, or None."""
     path = log_path + ".truth.csv"
@@ -61,7 +44,8 @@ class Problem:
         self.model = model
         self.names = names
         self.base = dict(base)
-        self.table = THESIS_PARAMS if model == "ekf_thesis" else PARAMS
+        self.spec = models.get(model)
+        self.table = self.spec.tunable
         self.supervised = supervised
         self.evals = 0
 
@@ -79,9 +63,7 @@ class Problem:
         s = dict(self.base)
         for name, u in zip(self.names, v):
             s[name] = float(self._from_unit(name, u))
-        if self.model == "ekf":
-            s["gate"] = 100.0  # tuning sees every pose: a gate would make the criterion jump
-            s["reinit_after"] = 1000
+        s.update(self.spec.tune_fixed)  # e.g. no gate: it would make the criterion jump
         return s
 
     def to_x(self, settings):
@@ -107,11 +89,11 @@ class Problem:
             est = run(f, log.inputs)
             if not np.all(np.isfinite(est)) or not np.all(np.isfinite(f.P)):
                 return float("inf"), None
-            if self.model == "ekf":
-                # A pose that arrived behind the fusion horizon was never fused: it must cost, or
-                # a delay that drops the hard poses would look better than the right one.
-                nll += f.nll + TOO_OLD_COST * f.too_old
-                n += f.nll_count + f.too_old
+            # A pose that arrived behind the fusion horizon was never fused: it must cost, or
+            # a delay that drops the hard poses would look better than the right one.
+            too_old = getattr(f, "too_old", 0)
+            nll += f.nll + TOO_OLD_COST * too_old
+            n += f.nll_count + too_old
             if truth is not None and len(est):
                 pos, _yaw = errors(est, truth[:, 0], truth[:, 1:4])
                 rmse.append(float(np.sqrt(np.mean(pos**2))))
@@ -189,7 +171,7 @@ def tune(problem, progress=print, maxiter=25):
 
 
 def write_params(path, model, settings, names, note):
-    section = "thesis" if model == "ekf_thesis" else "filter"
+    section = models.section_of(model)
     with open(path, "w") as f:
         f.write(
             "# Tuned by `python -m pi.tune` (%s)\n# Copy this section into the supervisor's config.\n"
@@ -218,11 +200,12 @@ def main(argv=None):
     )
     ap.add_argument("logs", nargs="+", help="event logs to train on")
     ap.add_argument("--holdout", nargs="*", default=[], help="logs to report on, not trained on")
-    ap.add_argument("--model", choices=("ekf", "ekf_thesis"), default="ekf")
+    tunable = [m for m in models.MODELS if models.get(m).tunable]
+    ap.add_argument("--model", choices=tunable, default="ekf")
     ap.add_argument(
         "--params", help="comma-separated settings to tune (default: the model's usual set)"
     )
-    ap.add_argument("--start", help="TOML whose [filter]/[thesis] section is the starting point")
+    ap.add_argument("--start", help="TOML whose section of the model is the starting point")
     ap.add_argument(
         "--supervised", action="store_true", help="minimise position RMSE (logs need truth)"
     )
@@ -236,16 +219,9 @@ def main(argv=None):
     except (OSError, ValueError) as e:
         print("tune: error: %s" % e, file=sys.stderr)
         return 2
-    table = THESIS_PARAMS if args.model == "ekf_thesis" else PARAMS
-    names = (
-        args.params.split(",")
-        if args.params
-        else (
-            list(THESIS_PARAMS)
-            if args.model == "ekf_thesis"
-            else ["cam_delay", "accel_noise", "cam_sigma_scale", "cam_time_sigma"]
-        )
-    )
+    spec = models.get(args.model)
+    table = spec.tunable
+    names = args.params.split(",") if args.params else list(spec.tune_default)
     bad = [n for n in names if n not in table]
     if bad:
         print(
@@ -257,9 +233,7 @@ def main(argv=None):
     if args.start:
         from pi.settings import load_toml
 
-        base.update(
-            load_toml(args.start).get("thesis" if args.model == "ekf_thesis" else "filter", {})
-        )
+        base.update(load_toml(args.start).get(spec.section, {}))
     elif train[0][1].model == args.model:
         base.update(train[0][1].settings)
     prob = Problem(train, args.model, names, base, args.supervised)
@@ -270,9 +244,8 @@ def main(argv=None):
     best, history = tune(prob, maxiter=args.maxiter)
     after = {"train": prob.evaluate(best), "holdout": prob.evaluate(best, hold) if hold else None}
     final = dict(best)
-    if args.model == "ekf":
-        final["gate"] = base.get("gate", 5.0)
-        final["reinit_after"] = base.get("reinit_after", 10)
+    for k in spec.tune_fixed:  # forced only while tuning: the file keeps the starting values
+        final[k] = base[k]
     write_params(
         args.out, args.model, final, names, "%d logs, %d evaluations" % (len(train), prob.evals)
     )

@@ -9,13 +9,13 @@ import os
 
 import numpy as np
 
-from pi import replay
+from pi import models, replay
 from pi.eventlog import read_log
 from sim.metrics import error_series, estimator_metrics
-from sim.plots import trajectory_plot
+from pi.plots import trajectory_plot
 from sim.scenario import duration
 
-ESTIMATORS = ("ekf", "ekf_thesis", "vision_only", "imu_only")
+ESTIMATORS = models.MODELS  # the first (ekf) ran live; the others are replays of its log
 
 
 def assemble(sc, truth, log_path, camera_stats, mode, wall_s, t_start=0.0):

@@ -1,4 +1,4 @@
-"""Pictures of runs: the table with trajectories, and position error over time (host, matplotlib)."""
+"""Pictures of runs: the table with trajectories, error over time, a tuning loss (host, matplotlib)."""
 
 import matplotlib
 
