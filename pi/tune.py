@@ -28,6 +28,7 @@ from pi.runner import errors, run
 
 TOO_OLD_COST = 10.0  # NLL charged for a pose the filter could not fuse (behind its horizon)
 
+
 def load_truth(log_path):
     """Ground truth (t, x, y, theta) beside a log, or None."""
     path = log_path + ".truth.csv"

@@ -11,8 +11,8 @@ import numpy as np
 
 from pi import models, replay
 from pi.eventlog import read_log
-from sim.metrics import error_series, estimator_metrics
 from pi.plots import trajectory_plot
+from sim.metrics import error_series, estimator_metrics
 from sim.scenario import duration
 
 ESTIMATORS = models.MODELS  # the first (ekf) ran live; the others are replays of its log
