@@ -18,23 +18,29 @@ Model (state in pi/state.py, at the IMU's point):
       commanded twist   z = (vx, vy, wz)_body  h = R(th)^T v - om J r_imu, om    weak prior (slip)
       zero velocity     z = 0                  h = (v, om)                       at standstill
 Every update is a Joseph-form update; innovation angles are wrapped; P is kept symmetric.
+Where things live: the model (f, F, Q and each measurement's (residual, H, R)) in pi/ekf_model.py,
+the input buffers and IMU accumulator in pi/horizon.py, the output predictor in pi/output.py; this
+class schedules them.
 A camera pose is gated by its Mahalanobis distance; after reinit_after rejections in a row the
 filter trusts the camera and re-initialises.
 """
 
 import math
-from collections import deque
 
 import numpy as np
 
+from pi import ekf_model as M
 from pi import state as S
+from pi.ekf_model import wrap
+from pi.horizon import Accumulator, Buffers
+from pi.output import PX, PY, OutputPredictor
 
-_TWO_PI = 2.0 * math.pi
+__all__ = ("Ekf", "Filter", "wrap", "yaw_from_quaternion")
 
-
-def wrap(a):
-    """Angle in [-pi, pi)."""
-    return (a + math.pi) % _TWO_PI - math.pi
+TABLE_CENTRE = (1500.0, 1000.0)  # mm: where a filter that lost its numbers waits for a camera pose
+MAX_STEP = 1.0  # s: a longer predict step is bounded (covariance still grows)
+SINGULAR_NLL = 50.0  # NLL charged for a camera innovation whose covariance is not positive definite
+STEP_SLACK = 1e-9  # s: an EKF step is due when the accumulated time reaches 1/ekf_hz less this
 
 
 def yaw_from_quaternion(qi, qj, qk, qr):
@@ -83,24 +89,18 @@ class Ekf(Filter):
         self.P = np.eye(S.N)
         self.t = None  # time of the EKF state, the fusion horizon (s)
         self.initialized = False
-        self._imu_buf = deque()  # (t, ax, ay, yaw) not yet consumed by the EKF, body mm/s^2
-        self._cmd_buf = deque()  # (t, vx, vy, wz)
-        self._cam_buf = []  # (t_capture, z), sorted
-        # sum ax dt, sum ay dt (body frame of the step's first sample), sum dt, first yaw, last yaw
-        self._acc = [0.0, 0.0, 0.0, 0.0, None]
-        self._acc_last = 0.0  # time up to which IMU samples are accumulated (s)
+        self._buf = Buffers()  # inputs not yet consumed by the EKF
+        self._acc = Accumulator()  # IMU acceleration of the EKF step being accumulated
         self._last_imu_t = None  # newest IMU sample (s)
         self._last_cam_t = None  # newest fused capture time (s)
         self._cmd = (0.0, 0.0, 0.0)
         self._cmd_prev = (0.0, 0.0, 0.0, 0.0)  # t, vx, vy, wz of the previous command
         self._cmd_zero_since = 0.0
-        self._accel_peak = 0.0
+        self._accel_peak = 0.0  # recent peak of the bias-free IMU acceleration (mm/s^2)
+        self._accel_peak_t = None  # time of the sample that last updated it (s)
         self._yaw = None  # IMU yaw at the horizon (rad)
         self._yaw_now = None  # newest IMU yaw (rad)
-        # Output predictor: IMU-point position and velocity now, and its history ring.
-        self._o = [0.0, 0.0, 0.0, 0.0]
-        self._t_out = None
-        self._ring = np.zeros((self._RING, 4))
+        self._out = OutputPredictor(self._RING)
         self._k_in = 0  # IMU samples seen
         self._k_ekf = 0  # IMU samples consumed by the EKF
         self.rejected = 0
@@ -122,16 +122,20 @@ class Ekf(Filter):
         c, s = self._ci, self._si
         bx = 1000.0 * (c * ax - s * ay)  # IMU frame -> body frame, mm/s^2
         by = 1000.0 * (s * ax + c * ay)
-        self._output_step(t, bx, by, yaw)
+        if self.initialized:
+            hold = self._standstill(self.t) and self._buf.commands_zero()
+            self._out.step(t, self._k_in, bx, by, yaw, self.x, hold)
+        else:
+            self._out.step(t, self._k_in, bx, by, yaw, None, False)
         self._last_imu_t = t
         self._yaw_now = yaw
-        self._imu_buf.append((t, bx, by, yaw))
+        self._buf.imu.append((t, bx, by, yaw))
         self._k_in += 1
         if self.initialized:
             self._advance(t - self.horizon)
         else:
-            while len(self._imu_buf) > self._RING // 2:
-                self._imu_buf.popleft()
+            while len(self._buf.imu) > self._RING // 2:
+                self._buf.imu.popleft()
                 self._k_ekf += 1
 
     def command(self, t, vx, vy, wz):
@@ -139,7 +143,7 @@ class Ekf(Filter):
         if not _finite(t, vx, vy, wz):
             self.bad_input += 1
             return
-        self._cmd_buf.append((t, vx, vy, wz))
+        self._buf.cmd.append((t, vx, vy, wz))
         if self.initialized and self._imu_stale(t):
             self._advance(t - self.horizon)
 
@@ -156,7 +160,7 @@ class Ekf(Filter):
         z = (x, y, theta, max(sigma_xy * s.cam_sigma_scale, s.cam_sigma_min),
              max(sigma_theta * s.cam_sigma_scale, s.cam_theta_sigma_min))  # fmt: skip
         if not self.initialized:
-            for sample in self._imu_buf:  # the IMU yaw at the capture time aligns psi
+            for sample in self._buf.imu:  # the IMU yaw at the capture time aligns psi
                 if sample[0] <= t_c:
                     self._yaw = sample[3]
             self._initialize(t_c, x, y, theta)
@@ -165,12 +169,10 @@ class Ekf(Filter):
                 self._advance(self._last_imu_t - self.horizon)
             return True
         if t_c < self.t - 0.5 / s.ekf_hz:
-            self.too_old += (
-                1  # behind the horizon: raise horizon_margin (or cam_delay) if this counts up
-            )
+            # Behind the horizon: raise horizon_margin (or cam_delay) if this counts up.
+            self.too_old += 1
             return False
-        self._cam_buf.append((t_c, z))
-        self._cam_buf.sort(key=lambda c: c[0])
+        self._buf.add_camera(t_c, z)
         if self._imu_stale(t_arrival):
             self._advance(t_arrival - self.horizon)
         return True
@@ -178,10 +180,7 @@ class Ekf(Filter):
     # ---- outputs -----------------------------------------------------------------------------
     def centre(self, x=None):
         """Robot centre (mm, table) and yaw of a state vector."""
-        x = self.x if x is None else x
-        c, s = math.cos(x[S.TH]), math.sin(x[S.TH])
-        rx, ry = self.r
-        return x[S.PX] - (c * rx - s * ry), x[S.PY] - (s * rx + c * ry), x[S.TH]
+        return M.centre(self.x if x is None else x, self.r)
 
     def pose(self):
         """(t, x_mm, y_mm, theta_rad, cov 3x3 of (x, y, theta), flags) of the robot centre, now.
@@ -189,23 +188,18 @@ class Ekf(Filter):
         Position and yaw come from the output predictor (current at IMU rate), the covariance from
         the EKF at the horizon.
         """
-        J = self._centre_jacobian()
+        J = M.centre_jacobian(self.x, self.r)
         cov = J @ self.P @ J.T
-        if self._t_out is None or not self.initialized:
+        out = self._out
+        if out.t is None or not self.initialized:
             cx, cy, th = self.centre()
             return self.t, cx, cy, wrap(th), cov, self.flags()
         th = self._theta_now()
         c, s = math.cos(th), math.sin(th)
         rx, ry = self.r
-        o = self._o
-        return (
-            self._t_out,
-            o[0] - (c * rx - s * ry),
-            o[1] - (s * rx + c * ry),
-            th,
-            cov,
-            self.flags(),
-        )
+        o = out.o
+        return (out.t, o[PX] - (c * rx - s * ry), o[PY] - (s * rx + c * ry), th, cov,
+                self.flags())  # fmt: skip
 
     def flags(self):
         t = self._last_imu_t if self._last_imu_t is not None else (self.t or 0.0)
@@ -218,52 +212,10 @@ class Ekf(Filter):
             "standstill": self.t is not None and self._standstill(self.t),
         }  # fmt: skip
 
-    # ---- output predictor --------------------------------------------------------------------
     def _theta_now(self):
         if self._yaw_now is None or self._yaw is None:
             return wrap(self.x[S.TH])
         return wrap(self._yaw_now + self.x[S.PSI])
-
-    def _output_step(self, t, bx, by, yaw):
-        o = self._o
-        if self._t_out is not None and self.initialized:
-            dt = t - self._t_out
-            if self._standstill(self.t) and self._cmd_buf_zero():
-                o[2] = o[3] = (
-                    0.0  # standing still and told to: do not integrate accelerometer noise
-                )
-            elif 0.0 < dt < 0.1:
-                th = wrap(yaw + self.x[S.PSI])
-                c, s = math.cos(th), math.sin(th)
-                ux, uy = bx - self.x[S.BX], by - self.x[S.BY]
-                atx, aty = c * ux - s * uy, s * ux + c * uy
-                o[0] += o[2] * dt + 0.5 * atx * dt * dt
-                o[1] += o[3] * dt + 0.5 * aty * dt * dt
-                o[2] += atx * dt
-                o[3] += aty * dt
-        self._t_out = t
-        self._ring[self._k_in % self._RING] = o
-
-    def _cmd_buf_zero(self):
-        """No command waiting in the buffer asks for motion (they reach the EKF only later)."""
-        for _t, vx, vy, wz in self._cmd_buf:
-            if vx != 0.0 or vy != 0.0 or wz != 0.0:
-                return False
-        return True
-
-    def _correct_output(self):
-        """Shift the output predictor and its history by the EKF's correction at the horizon."""
-        if self._k_ekf < 1 or self._k_in - self._k_ekf >= self._RING:
-            return
-        row = self._ring[(self._k_ekf - 1) % self._RING]
-        x = self.x
-        d = np.array([x[S.PX] - row[0], x[S.PY] - row[1], x[S.VX] - row[2], x[S.VY] - row[3]])
-        self._ring += d
-        o = self._o
-        o[0] += d[0]
-        o[1] += d[1]
-        o[2] += d[2]
-        o[3] += d[3]
 
     # ---- the EKF at the horizon --------------------------------------------------------------
     def _advance(self, t_h):
@@ -272,99 +224,68 @@ class Ekf(Filter):
             return
         s = self.s
         step = 1.0 / s.ekf_hz
-        buf = self._imu_buf
-        while buf and buf[0][0] <= t_h:
-            t, bx, by, yaw = buf.popleft()
+        buf = self._buf
+        acc = self._acc
+        while buf.imu and buf.imu[0][0] <= t_h:
+            t, bx, by, yaw = buf.imu.popleft()
             self._k_ekf += 1
             if t <= self.t:
                 self._yaw = yaw
                 continue
-            mag = math.hypot(bx - self.x[S.BX], by - self.x[S.BY])
-            self._accel_peak = max(mag, self._accel_peak * 0.98)
+            self._track_accel_peak(t, math.hypot(bx - self.x[S.BX], by - self.x[S.BY]))
             self._commands_until(t)
             # A camera pose captured inside this sample's interval: step exactly to its time.
-            cams = self._cam_buf
-            while cams and cams[0][0] <= t:
-                t_c, z = cams.pop(0)
-                if t_c > self._acc_last:
-                    self._accumulate(bx, by, yaw, t_c)
+            for t_c, z in buf.cameras_until(t):
+                if t_c > acc.t:
+                    acc.add(bx, by, yaw, t_c, s.imu_timeout)
                     self._ekf_step(t_c)
                 self._camera_update(z)
                 self._last_cam_t = max(self._last_cam_t or t_c, t_c)
-            self._accumulate(bx, by, yaw, t)
-            if t - self.t >= step - 1e-9:
+            acc.add(bx, by, yaw, t, s.imu_timeout)
+            if t - self.t >= step - STEP_SLACK:
                 self._ekf_step(t)
-                self._correct_output()
+                self._out.correct(self.x, self._k_ekf, self._k_in)
         # No IMU to carry the horizon (blackout): move it blind so measurements still fuse.
         if t_h > self.t and self._imu_stale(t_h + self.horizon):
-            if self._acc[2] > 0:
-                self._ekf_step(self._acc_last)
+            if acc.dt > 0:
+                self._ekf_step(acc.t)
             self._commands_until(t_h)
-            while self._cam_buf and self._cam_buf[0][0] <= t_h:
-                t_c, z = self._cam_buf.pop(0)
+            for t_c, z in buf.cameras_until(t_h):
                 self._predict(t_c - self.t, 0.0, 0.0)
                 self.t = max(self.t, t_c)
                 self._camera_update(z)
                 self._last_cam_t = max(self._last_cam_t or t_c, t_c)
             self._predict(t_h - self.t, 0.0, 0.0)
             self.t = t_h
-            self._acc_last = t_h
-            self._sync_output_blind()
+            acc.t = t_h
+            self._out.blind(self.x, self.t, self.horizon)
 
-    def _accumulate(self, bx, by, yaw, t):
-        """Hold the sample's acceleration from the last accumulated time to t."""
-        dt = t - self._acc_last
-        if dt <= 0:
-            return
-        if dt > self.s.imu_timeout:
-            bx = by = 0.0  # first sample after a gap: do not stretch it over the gap
-        acc = self._acc
-        if acc[2] == 0.0:
-            acc[3] = yaw  # the step's first yaw: later samples are rotated into its frame
-        else:
-            d = yaw - acc[3]
-            c, sn = math.cos(d), math.sin(d)
-            bx, by = c * bx - sn * by, sn * bx + c * by
-        acc[0] += bx * dt
-        acc[1] += by * dt
-        acc[2] += dt
-        acc[4] = yaw
-        self._acc_last = t
+    def _track_accel_peak(self, t, mag):
+        """Recent peak of the IMU acceleration (mm/s^2), decaying with time constant zupt_accel_tau."""
+        dt = t - self._accel_peak_t if self._accel_peak_t is not None else 0.0
+        self._accel_peak = max(mag, self._accel_peak * math.exp(-dt / self.s.zupt_accel_tau))
+        self._accel_peak_t = t
 
     def _ekf_step(self, t):
         """Predict to t with the mean accumulated acceleration, then the IMU-yaw update."""
-        acc = self._acc
-        dt = acc[2]
-        ax = acc[0] / dt if dt > 0 else 0.0
-        ay = acc[1] / dt if dt > 0 else 0.0
-        yaw = acc[4] if dt > 0 else self._yaw
-        acc[0] = acc[1] = acc[2] = 0.0
+        ax, ay, yaw = self._acc.take(self._yaw)
         self._predict(t - self.t, ax, ay)
         self.t = t
-        self._acc_last = t
+        self._acc.t = t
         self.ekf_steps += 1
         if yaw is None:
             return
         self._yaw = yaw
-        h = np.zeros(S.N)
-        h[S.TH] = 1.0
-        h[S.PSI] = -1.0
-        self._update_scalar(wrap(yaw - (self.x[S.TH] - self.x[S.PSI])), h, self.s.imu_yaw_noise**2)
+        y, H, R = M.imu_yaw(self.x, yaw, self.s.imu_yaw_noise)
+        self._update_scalar(y[0], H[0], R[0, 0])
         if self._standstill(t):
-            self._zupt()
+            s = self.s
+            self._update(*M.zero_velocity(self.x, s.zupt_sigma, s.zupt_omega_sigma))
         self._check()
 
     def _commands_until(self, t):
-        while self._cmd_buf and self._cmd_buf[0][0] <= t:
-            tc, vx, vy, wz = self._cmd_buf.popleft()
+        for tc, vx, vy, wz in self._buf.commands_until(t):
             self._cmd_step(tc, (vx, vy, wz))
-
-    def _sync_output_blind(self):
-        """Without IMU the output is the EKF state carried to the present at constant velocity."""
-        x = self.x
-        h = self.horizon
-        self._o = [x[S.PX] + x[S.VX] * h, x[S.PY] + x[S.VY] * h, x[S.VX], x[S.VY]]
-        self._t_out = self.t + h
 
     def _initialize(self, t, x, y, theta):
         s = self.s
@@ -377,70 +298,25 @@ class Ekf(Filter):
         d = np.zeros(S.N)
         d[S.POS] = s.init_sigma_xy**2
         d[S.TH] = s.init_sigma_theta**2
-        d[S.VEL] = 50.0**2
-        d[S.OM] = 0.2**2
+        d[S.VEL] = s.init_sigma_v**2
+        d[S.OM] = s.init_sigma_omega**2
         d[S.BIAS] = s.bias_init**2
-        d[S.PSI] = s.init_sigma_theta**2 if self._yaw is not None else 4.0
+        d[S.PSI] = s.init_sigma_theta**2 if self._yaw is not None else s.init_sigma_psi**2
         self.P = np.diag(d)
         self.t = t
-        self._acc_last = t
-        self._acc[0] = self._acc[1] = self._acc[2] = 0.0
+        self._acc.t = t
+        self._acc.clear()
         self.initialized = True
         self.rejected_in_row = 0
-        self._o = [self.x[S.PX], self.x[S.PY], 0.0, 0.0]
-        self._ring[:] = self._o
+        self._out.reset(self.x[S.PX], self.x[S.PY])
 
     def _predict(self, dt, ax, ay):
         """Propagate dt seconds with body-frame acceleration (ax, ay) mm/s^2 (bias not removed)."""
         if dt <= 0.0:
             return
-        if dt > 1.0:
-            dt = 1.0  # a long gap: bound the step, covariance still grows
-        s = self.s
-        x = self.x
-        th = x[S.TH]
-        c, sn = math.cos(th), math.sin(th)
-        ux = ax - x[S.BX]
-        uy = ay - x[S.BY]
-        atx = c * ux - sn * uy
-        aty = sn * ux + c * uy
-        h = 0.5 * dt * dt
-        x[S.PX] += x[S.VX] * dt + atx * h
-        x[S.PY] += x[S.VY] * dt + aty * h
-        x[S.VX] += atx * dt
-        x[S.VY] += aty * dt
-        x[S.TH] = wrap(th + x[S.OM] * dt)
-        F = np.eye(S.N)
-        F[S.PX, S.VX] = dt
-        F[S.PY, S.VY] = dt
-        F[S.TH, S.OM] = dt
-        # d(a_table)/d(theta) and d(a_table)/d(bias)
-        dax, day = -aty, atx
-        F[S.PX, S.TH] = dax * h
-        F[S.PY, S.TH] = day * h
-        F[S.VX, S.TH] = dax * dt
-        F[S.VY, S.TH] = day * dt
-        F[S.PX, S.BX], F[S.PX, S.BY] = -c * h, sn * h
-        F[S.PY, S.BX], F[S.PY, S.BY] = -sn * h, -c * h
-        F[S.VX, S.BX], F[S.VX, S.BY] = -c * dt, sn * dt
-        F[S.VY, S.BX], F[S.VY, S.BY] = -sn * dt, -c * dt
-        P = F @ self.P @ F.T
-        qa = s.accel_noise**2
-        # White acceleration noise: the exact discretisation of a double integrator.
-        for p_i, v_i in ((S.PX, S.VX), (S.PY, S.VY)):
-            P[p_i, p_i] += qa * dt**3 / 3.0
-            P[p_i, v_i] += qa * dt * dt / 2.0
-            P[v_i, p_i] += qa * dt * dt / 2.0
-            P[v_i, v_i] += qa * dt
-        qw = s.alpha_noise**2
-        P[S.TH, S.TH] += qw * dt**3 / 3.0
-        P[S.TH, S.OM] += qw * dt * dt / 2.0
-        P[S.OM, S.TH] += qw * dt * dt / 2.0
-        P[S.OM, S.OM] += qw * dt
-        P[S.BX, S.BX] += s.bias_walk**2 * dt
-        P[S.BY, S.BY] += s.bias_walk**2 * dt
-        P[S.PSI, S.PSI] += s.yaw_walk**2 * dt
-        self.P = P
+        dt = min(dt, MAX_STEP)  # a long gap: bound the step, covariance still grows
+        self.x, F = M.transition(self.x, dt, ax, ay)
+        self.P = F @ self.P @ F.T + M.process_noise(dt, self.s)
 
     def _update(self, y, H, R):
         """Joseph-form update with innovation y (m,), Jacobian H (m, N), noise R (m, m)."""
@@ -483,20 +359,6 @@ class Ekf(Filter):
             self._cmd_zero_since = t
         self._cmd = (vx, vy, wz)
         s = self.s
-        x = self.x
-        th, om = x[S.TH], x[S.OM]
-        c, sn = math.cos(th), math.sin(th)
-        rx, ry = self.r
-        # Predicted body velocity of the centre: R^T v_imu - om J r, J r = (-ry, rx).
-        bvx = c * x[S.VX] + sn * x[S.VY] + om * ry
-        bvy = -sn * x[S.VX] + c * x[S.VY] - om * rx
-        y = np.array([vx - bvx, vy - bvy, wz - om])
-        H = np.zeros((3, S.N))
-        H[0, S.VX], H[0, S.VY], H[0, S.OM] = c, sn, ry
-        H[1, S.VX], H[1, S.VY], H[1, S.OM] = -sn, c, -rx
-        H[0, S.TH] = -sn * x[S.VX] + c * x[S.VY]
-        H[1, S.TH] = -c * x[S.VX] - sn * x[S.VY]
-        H[2, S.OM] = 1.0
         # The chassis follows a command some tens of ms late and not exactly as mirrored: while the
         # twist changes, the prior is worth less, by how much it changes in cmd_timing seconds.
         pt, pvx, pvy, pwz = self._cmd_prev
@@ -507,7 +369,7 @@ class Ekf(Filter):
         self._cmd_prev = (t, vx, vy, wz)
         sv = s.slip_floor + s.slip_frac * math.hypot(vx, vy) + s.cmd_timing * rate_v
         so = s.slip_omega + s.slip_frac * abs(wz) + s.cmd_timing * rate_w
-        self._update(y, H, np.diag([sv * sv, sv * sv, so * so]))
+        self._update(*M.commanded_twist(self.x, self.r, vx, vy, wz, sv, so))
         self._check()
 
     def _standstill(self, t):
@@ -517,44 +379,9 @@ class Ekf(Filter):
             and self._accel_peak < self.s.zupt_accel
         )
 
-    def _zupt(self):
-        H = np.zeros((3, S.N))
-        H[0, S.VX] = 1.0
-        H[1, S.VY] = 1.0
-        H[2, S.OM] = 1.0
-        z = self.s.zupt_sigma
-        y = -self.x[[S.VX, S.VY, S.OM]]
-        self._update(y, H, np.diag([z * z, z * z, (z / 1000.0) ** 2]))
-
-    def _centre_jacobian(self, x=None):
-        x = self.x if x is None else x
-        th = x[S.TH]
-        c, sn = math.cos(th), math.sin(th)
-        rx, ry = self.r
-        J = np.zeros((3, S.N))
-        J[0, S.PX] = 1.0
-        J[1, S.PY] = 1.0
-        J[0, S.TH] = sn * rx + c * ry
-        J[1, S.TH] = -c * rx + sn * ry
-        J[2, S.TH] = 1.0
-        return J
-
     def _camera_update(self, z):
         x, y, theta, sxy, sth = z
-        cx, cy, th = self.centre()
-        inn = np.array([x - cx, y - cy, wrap(theta - th)])
-        H = self._centre_jacobian()
-        # A pose whose capture time is uncertain by cam_time_sigma is off by speed x that much.
-        ts = self.s.cam_time_sigma
-        om = self.x[S.OM]
-        c, sn = math.cos(self.x[S.TH]), math.sin(self.x[S.TH])
-        rx = c * self.r[0] - sn * self.r[1]  # lever arm in the table frame
-        ry = sn * self.r[0] + c * self.r[1]
-        vx = self.x[S.VX] + om * ry  # the centre's velocity: v_imu - om J r
-        vy = self.x[S.VY] - om * rx
-        R = np.diag(
-            [sxy * sxy + (ts * vx) ** 2, sxy * sxy + (ts * vy) ** 2, sth * sth + (ts * om) ** 2]
-        )
+        inn, H, R = M.camera_pose(self.x, self.r, (x, y, theta), sxy, sth, self.s.cam_time_sigma)
         Sm = H @ self.P @ H.T + R
         try:
             d2 = float(inn @ np.linalg.solve(Sm, inn))
@@ -562,7 +389,7 @@ class Ekf(Filter):
             d2 = float("inf")
         if math.isfinite(d2):
             sign, logdet = np.linalg.slogdet(Sm)
-            self.nll += 0.5 * (d2 + logdet) if sign > 0 else 50.0
+            self.nll += 0.5 * (d2 + logdet) if sign > 0 else SINGULAR_NLL
             self.nll_count += 1
         if not math.sqrt(max(d2, 0.0)) <= self.s.gate:
             self.rejected += 1
@@ -587,5 +414,5 @@ class Ekf(Filter):
         if np.all(np.isfinite(self.x)) and np.all(np.isfinite(self.P)):
             return
         self.bad_input += 1
-        self._initialize(self.t, 1500.0, 1000.0, 0.0)
+        self._initialize(self.t, TABLE_CENTRE[0], TABLE_CENTRE[1], 0.0)
         self.initialized = False

@@ -34,11 +34,16 @@ FILTER = (
     ("cmd_timing", 0.05, 0.0, 1.0, "s", "commanded-twist prior: timing doubt (x the twist's rate of change)"),
     ("zupt_sigma", 2.0, 0.01, 1000.0, "mm/s", "zero-velocity update 1-sigma"),
     ("zupt_after", 0.25, 0.0, 10.0, "s", "commanded zero this long before standstill is declared"),
+    ("zupt_omega_sigma", 0.002, 1e-5, 10.0, "rad/s", "zero-velocity update 1-sigma of the yaw rate"),
     ("zupt_accel", 150.0, 1.0, 10000.0, "mm/s^2", "IMU quieter than this (recent peak) for standstill"),
+    ("zupt_accel_tau", 0.1237458, 0.001, 10.0, "s", "decay time of that peak (0.98/sample at 400 Hz)"),
     ("imu_timeout", 0.05, 0.005, 5.0, "s", "no IMU this long: predict blind (IMU blackout)"),
     ("cam_timeout", 1.0, 0.05, 60.0, "s", "no camera pose this long: degraded"),
     ("init_sigma_xy", 20.0, 0.1, 10000.0, "mm", "1-sigma position at (re-)initialisation"),
     ("init_sigma_theta", 0.05, 1e-4, 3.2, "rad", "1-sigma yaw at (re-)initialisation"),
+    ("init_sigma_v", 50.0, 0.1, 10000.0, "mm/s", "1-sigma velocity at (re-)initialisation"),
+    ("init_sigma_omega", 0.2, 1e-4, 100.0, "rad/s", "1-sigma yaw rate at (re-)initialisation"),
+    ("init_sigma_psi", 2.0, 1e-4, 10.0, "rad", "1-sigma IMU yaw offset when no IMU yaw is known yet"),
 )
 
 THESIS = (
@@ -73,6 +78,7 @@ SUPERVISOR = (
     ("heartbeat_hz", 5.0, 1.0, 50.0, "Hz", "heartbeats to the boards"),
     ("reopen_s", 1.0, 0.1, 60.0, "s", "retry period for a missing serial port"),
     ("stop_on_imu_loss", 1, 0, 1, "0/1", "1: hold the robot still while the IMU stream is gone"),
+    ("imu_lost_s", 0.2, 0.01, 5.0, "s", "no IMU sample this long: the IMU stream is gone"),
     ("accel_lin", 1500.0, 10.0, 20000.0, "mm/s^2", "the chassis' ramp (mirror of its setting)"),
     ("accel_ang", 8.0, 0.1, 100.0, "rad/s^2", "the chassis' angular ramp"),
     ("motor_lag_s", 0.06, 0.0, 1.0, "s", "time constant of the wheels behind the ramp (motor + link)"),

@@ -224,7 +224,7 @@ class Supervisor:
         self._periodic(now)
 
     def _imu_lost(self, now):
-        return self.last_imu is None or now - self.last_imu > 0.2
+        return self.last_imu is None or now - self.last_imu > self.s.imu_lost_s
 
     def _periodic(self, now):
         s = self.s

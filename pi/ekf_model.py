@@ -1,0 +1,163 @@
+"""The default filter's model, pure: process f(x) with its Jacobian F and noise Q, and every
+measurement as a function returning (residual, H, R) (host, numpy; state layout in pi/state.py).
+
+Frames: p, v at the IMU's point in the table frame (mm, mm/s); theta the robot's yaw (rad); r the
+IMU's lever arm in the body frame (mm); the robot centre is p - R(theta) r. A measurement function
+takes the state and the measured values and returns y = z - h(x) (angles wrapped), H = dh/dx and
+R, the measurement's covariance; tests/test_jacobians.py checks every H and F by finite differences.
+Adding a measurement: write it here, call Ekf._update(*measurement(...)) at its time (pi/ekf.py).
+"""
+
+import math
+
+import numpy as np
+
+from pi import state as S
+
+_TWO_PI = 2.0 * math.pi
+
+
+def wrap(a):
+    """Angle in [-pi, pi)."""
+    return (a + math.pi) % _TWO_PI - math.pi
+
+
+def lever(x, r):
+    """The lever arm r (mm, body) in the table frame at state x: R(theta) r."""
+    c, sn = math.cos(x[S.TH]), math.sin(x[S.TH])
+    return c * r[0] - sn * r[1], sn * r[0] + c * r[1]
+
+
+def centre(x, r):
+    """Robot centre (mm, table) and yaw (rad) of state x."""
+    c, s = math.cos(x[S.TH]), math.sin(x[S.TH])
+    rx, ry = r
+    return x[S.PX] - (c * rx - s * ry), x[S.PY] - (s * rx + c * ry), x[S.TH]
+
+
+def centre_jacobian(x, r):
+    """d(centre x, y, theta)/dx, (3, N)."""
+    th = x[S.TH]
+    c, sn = math.cos(th), math.sin(th)
+    rx, ry = r
+    J = np.zeros((3, S.N))
+    J[0, S.PX] = 1.0
+    J[1, S.PY] = 1.0
+    J[0, S.TH] = sn * rx + c * ry
+    J[1, S.TH] = -c * rx + sn * ry
+    J[2, S.TH] = 1.0
+    return J
+
+
+# ---- process ---------------------------------------------------------------------------------
+def transition(x, dt, ax, ay):
+    """(x after dt s, F = df/dx) with body-frame acceleration (ax, ay) mm/s^2 (bias not removed)."""
+    x = x.copy()
+    th = x[S.TH]
+    c, sn = math.cos(th), math.sin(th)
+    ux = ax - x[S.BX]
+    uy = ay - x[S.BY]
+    atx = c * ux - sn * uy
+    aty = sn * ux + c * uy
+    h = 0.5 * dt * dt
+    x[S.PX] += x[S.VX] * dt + atx * h
+    x[S.PY] += x[S.VY] * dt + aty * h
+    x[S.VX] += atx * dt
+    x[S.VY] += aty * dt
+    x[S.TH] = wrap(th + x[S.OM] * dt)
+    F = np.eye(S.N)
+    F[S.PX, S.VX] = dt
+    F[S.PY, S.VY] = dt
+    F[S.TH, S.OM] = dt
+    # d(a_table)/d(theta) and d(a_table)/d(bias)
+    dax, day = -aty, atx
+    F[S.PX, S.TH] = dax * h
+    F[S.PY, S.TH] = day * h
+    F[S.VX, S.TH] = dax * dt
+    F[S.VY, S.TH] = day * dt
+    F[S.PX, S.BX], F[S.PX, S.BY] = -c * h, sn * h
+    F[S.PY, S.BX], F[S.PY, S.BY] = -sn * h, -c * h
+    F[S.VX, S.BX], F[S.VX, S.BY] = -c * dt, sn * dt
+    F[S.VY, S.BX], F[S.VY, S.BY] = -sn * dt, -c * dt
+    return x, F
+
+
+def process_noise(dt, s):
+    """Q (N, N) of a dt s step; s: filter settings (accel_noise, alpha_noise, bias_walk, yaw_walk)."""
+    Q = np.zeros((S.N, S.N))
+    qa = s.accel_noise**2
+    # White acceleration noise: the exact discretisation of a double integrator.
+    for p_i, v_i in ((S.PX, S.VX), (S.PY, S.VY)):
+        Q[p_i, p_i] = qa * dt**3 / 3.0
+        Q[p_i, v_i] = qa * dt * dt / 2.0
+        Q[v_i, p_i] = qa * dt * dt / 2.0
+        Q[v_i, v_i] = qa * dt
+    qw = s.alpha_noise**2
+    Q[S.TH, S.TH] = qw * dt**3 / 3.0
+    Q[S.TH, S.OM] = qw * dt * dt / 2.0
+    Q[S.OM, S.TH] = qw * dt * dt / 2.0
+    Q[S.OM, S.OM] = qw * dt
+    Q[S.BX, S.BX] = s.bias_walk**2 * dt
+    Q[S.BY, S.BY] = s.bias_walk**2 * dt
+    Q[S.PSI, S.PSI] = s.yaw_walk**2 * dt
+    return Q
+
+
+# ---- measurements: (residual y = z - h(x), H = dh/dx, R) --------------------------------------
+def imu_yaw(x, yaw, sigma):
+    """IMU yaw (rad): h = theta - psi; sigma (rad)."""
+    H = np.zeros((1, S.N))
+    H[0, S.TH] = 1.0
+    H[0, S.PSI] = -1.0
+    return np.array([wrap(yaw - (x[S.TH] - x[S.PSI]))]), H, np.array([[sigma * sigma]])
+
+
+def camera_pose(x, r, z, sigma_xy, sigma_theta, time_sigma):
+    """Camera pose z = (x, y, theta) of the centre (mm, rad, table): h = (p - R(theta) r, theta).
+
+    A pose whose capture time is uncertain by time_sigma (s) is off by the centre's speed x that
+    much: added to R.
+    """
+    cx, cy, th = centre(x, r)
+    y = np.array([z[0] - cx, z[1] - cy, wrap(z[2] - th)])
+    H = centre_jacobian(x, r)
+    om = x[S.OM]
+    rx, ry = lever(x, r)
+    vx = x[S.VX] + om * ry  # the centre's velocity: v_imu - om J r
+    vy = x[S.VY] - om * rx
+    sxy, sth, ts = sigma_xy, sigma_theta, time_sigma
+    R = np.diag(
+        [sxy * sxy + (ts * vx) ** 2, sxy * sxy + (ts * vy) ** 2, sth * sth + (ts * om) ** 2]
+    )
+    return y, H, R
+
+
+def commanded_twist(x, r, vx, vy, wz, sigma_v, sigma_omega):
+    """Commanded body twist (mm/s, mm/s, rad/s) of the centre: h = (R^T v - om J r, om)."""
+    th, om = x[S.TH], x[S.OM]
+    c, sn = math.cos(th), math.sin(th)
+    rx, ry = r
+    # Predicted body velocity of the centre: R^T v_imu - om J r, J r = (-ry, rx).
+    bvx = c * x[S.VX] + sn * x[S.VY] + om * ry
+    bvy = -sn * x[S.VX] + c * x[S.VY] - om * rx
+    y = np.array([vx - bvx, vy - bvy, wz - om])
+    H = np.zeros((3, S.N))
+    H[0, S.VX], H[0, S.VY], H[0, S.OM] = c, sn, ry
+    H[1, S.VX], H[1, S.VY], H[1, S.OM] = -sn, c, -rx
+    H[0, S.TH] = -sn * x[S.VX] + c * x[S.VY]
+    H[1, S.TH] = -c * x[S.VX] - sn * x[S.VY]
+    H[2, S.OM] = 1.0
+    return y, H, np.diag([sigma_v * sigma_v, sigma_v * sigma_v, sigma_omega * sigma_omega])
+
+
+def zero_velocity(x, sigma_v, sigma_omega):
+    """Standstill: z = 0 for h = (vx, vy, omega); sigmas in mm/s and rad/s."""
+    H = np.zeros((3, S.N))
+    H[0, S.VX] = 1.0
+    H[1, S.VY] = 1.0
+    H[2, S.OM] = 1.0
+    y = -x[[S.VX, S.VY, S.OM]]
+    return y, H, np.diag([sigma_v * sigma_v, sigma_v * sigma_v, sigma_omega**2])
+
+
+MEASUREMENTS = ("imu_yaw", "camera_pose", "commanded_twist", "zero_velocity")
