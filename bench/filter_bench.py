@@ -101,7 +101,7 @@ def bench():
                     predict(t - last, 1000.0 * row[1], 1000.0 * row[2])
                     update_rot(row[3])
                 last = t
-            elif kind == "cam":
+            elif kind == "camera":
                 update_loc(row[1], row[2])
         return n_imu
 

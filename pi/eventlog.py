@@ -8,9 +8,10 @@ Format (the thesis' `time, event, d1, d2, d3`, with the columns we need):
     time,event,d1,d2,d3,d4,d5,d6
     12.0025,IMU,0.013,-0.002,0.7012            ax, ay (m/s^2, IMU frame), IMU yaw (rad)
     12.0100,CMD,250.0,0.0,0.0                   ramped body twist: vx, vy (mm/s), wz (rad/s)
-    12.0311,GPS,600.5,601.2,0.0123,0.012,1.5,0.01   x, y (mm), theta (rad), age (s), sigmas
+    12.0311,CAMERA,600.5,601.2,0.0123,0.012,1.5,0.01   x, y (mm), theta (rad), age (s), sigmas
     12.0025,EKF,601.1,600.9,0.0121              estimate after the row above it: x, y, theta
 
+Logs written before the camera pose had one name call its rows GPS; they read the same.
 Floats are written with repr(), which reads back to the same double, so a replay of the inputs
 through the same model and settings reproduces the EKF rows exactly. The file is flushed and
 fsync'ed at least every flush_s seconds: a power cut loses at most that much.
@@ -23,11 +24,13 @@ import time
 
 HEADER = "# holonomic-loc event log v1"
 COLUMNS = "time,event,d1,d2,d3,d4,d5,d6"
-INPUT_WIDTH = {"IMU": 3, "CMD": 3, "GPS": 6, "EKF": 3}
+INPUT_WIDTH = {"IMU": 3, "CMD": 3, "CAMERA": 6, "GPS": 6, "EKF": 3}
+# Log event -> input kind of pi.runner (GPS: the camera pose's name in old logs).
+KIND = {"IMU": "imu", "CMD": "cmd", "CAMERA": "camera", "GPS": "camera"}
 
 
 class EventLog:
-    """Append-only writer; log.imu(t, ax, ay, yaw), log.cmd(...), log.gps(...), log.ekf(...)."""
+    """Append-only writer; log.imu(t, ax, ay, yaw), log.cmd(...), log.camera(...), log.ekf(...)."""
 
     def __init__(self, path, model, settings, flush_s=1.0, clock=time.monotonic):
         self.path = path
@@ -56,8 +59,8 @@ class EventLog:
     def cmd(self, t, vx, vy, wz):
         self._row(t, "CMD", (vx, vy, wz))
 
-    def gps(self, t, x, y, theta, age, sigma_xy, sigma_theta):
-        self._row(t, "GPS", (x, y, theta, age, sigma_xy, sigma_theta))
+    def camera(self, t, x, y, theta, age, sigma_xy, sigma_theta):
+        self._row(t, "CAMERA", (x, y, theta, age, sigma_xy, sigma_theta))
 
     def ekf(self, t, x, y, theta):
         self._row(t, "EKF", (x, y, theta))
@@ -124,10 +127,6 @@ def read_log(path):
             t = vals[0]
             if kind == "EKF":
                 log.estimates.append(tuple(vals))
-            elif kind == "IMU":
-                log.inputs.append((t, "imu", (t, vals[1], vals[2], vals[3])))
-            elif kind == "CMD":
-                log.inputs.append((t, "cmd", (t, vals[1], vals[2], vals[3])))
             else:
-                log.inputs.append((t, "cam", (t,) + tuple(vals[1:])))
+                log.inputs.append((t, KIND[kind], (t,) + tuple(vals[1:])))
     return log

@@ -2,13 +2,20 @@
 
 import numpy as np
 
+KINDS = ("imu", "cmd", "camera")  # the input kinds, named once for every layer
+
+
+class UnknownKind(ValueError):
+    """An input whose kind is not one of KINDS: refused, never guessed."""
+
 
 def feed(filt, kind, row, log=None):
     """Give one input to filt (and the log); returns the pose after an IMU row, else None.
 
-    kind 'imu': row (t, ax, ay, yaw); 'cmd': (t, vx, vy, wz); 'cam': (t_arrival, x, y, theta, age,
-    sigma_xy, sigma_theta, ...). The supervisor and every replay go through here, so a log
-    replays exactly: one EKF row after each IMU row once the filter is initialised.
+    kind 'imu': row (t, ax, ay, yaw); 'cmd': (t, vx, vy, wz); 'camera': (t_arrival, x, y, theta,
+    age, sigma_xy, sigma_theta, ...). The supervisor and every replay go through here, so a log
+    replays exactly: one EKF row after each IMU row once the filter is initialised. Any other kind
+    raises UnknownKind before the filter or the log sees it.
     """
     if kind == "imu":
         filt.imu(row[0], row[1], row[2], row[3])
@@ -23,22 +30,31 @@ def feed(filt, kind, row, log=None):
         filt.command(row[0], row[1], row[2], row[3])
         if log is not None:
             log.cmd(row[0], row[1], row[2], row[3])
-    else:
+    elif kind == "camera":
         filt.camera(row[0], row[1], row[2], row[3], row[4], row[5], row[6])
         if log is not None:
-            log.gps(row[0], row[1], row[2], row[3], row[4], row[5], row[6])
+            log.camera(row[0], row[1], row[2], row[3], row[4], row[5], row[6])
+    else:
+        raise UnknownKind("unknown input kind %r (one of %s)" % (kind, ", ".join(KINDS)))
     return None
 
 
-def run(filt, stream, on_output=None, log=None):
+def run(filt, stream, on_output=None, log=None, refused=None):
     """Feed (t, kind, row) events to filt; returns an array of (t, x, y, theta) after each IMU row.
 
     on_output(t, pose) is called after each IMU sample; log (a pi.eventlog.EventLog) gets every
-    input and estimate.
+    input and estimate. An event of unknown kind raises UnknownKind, or with refused (a dict) is
+    counted there by kind and skipped.
     """
     out = []
     for t, kind, row in stream:
-        pose = feed(filt, kind, row, log)
+        try:
+            pose = feed(filt, kind, row, log)
+        except UnknownKind:
+            if refused is None:
+                raise
+            refused[kind] = refused.get(kind, 0) + 1
+            continue
         if pose is not None:
             out.append((row[0], pose[1], pose[2], pose[3]))
             if on_output is not None:

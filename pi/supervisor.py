@@ -214,7 +214,7 @@ class Supervisor:
             self.opponents[marker] = (now, x, y, theta)
             return False
         self.counters["poses"] += 1
-        feed(self.filter, "cam", (now, x, y, theta, age_ms / 1000.0, sxy, sth), self.log)
+        feed(self.filter, "camera", (now, x, y, theta, age_ms / 1000.0, sxy, sth), self.log)
         return True
 
     def pump(self, now):

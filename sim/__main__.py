@@ -22,12 +22,12 @@ OUT = "out"
 
 
 def camera_from_log(log_path, cam_log, sc):
-    """Realtime camera figures from the supervisor's GPS rows against the world's capture log."""
+    """Realtime camera figures from the supervisor's CAMERA rows against the world's capture log."""
     from pi.eventlog import read_log
 
     log = read_log(log_path)
     caps = np.array([c[:4] for c in cam_log]).reshape(-1, 4)
-    rows = [r for _t, k, r in log.inputs if k == "cam"]
+    rows = [r for _t, k, r in log.inputs if k == "camera"]
     if not rows or not len(caps):
         return {
             "poses": 0,

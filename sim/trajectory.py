@@ -146,9 +146,9 @@ def generate(segments, start=(600.0, 600.0, 0.0), seed=0, **over):
 
 
 def events(data):
-    """All inputs in arrival order: (t, kind, row) with kind 'imu', 'cam' or 'cmd'."""
+    """All inputs in arrival order: (t, kind, row) with kind 'imu', 'camera' or 'cmd'."""
     ev = [(r[0], 0, "imu", r) for r in data["imu"]]
     ev += [(r[0], 1, "cmd", r) for r in data["commands"]]
-    ev += [(r[0], 2, "cam", r) for r in data["camera"]]
+    ev += [(r[0], 2, "camera", r) for r in data["camera"]]
     ev.sort(key=lambda e: (e[0], e[1]))
     return [(t, kind, row) for t, _o, kind, row in ev]

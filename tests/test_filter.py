@@ -118,7 +118,7 @@ def test_nan_and_inf_inputs_are_ignored_and_counted():
     stream = events(d)
     stream.insert(500, (stream[500][0], "imu", np.array([stream[500][0] + 1e-4, np.nan, 0, 0])))
     stream.insert(
-        900, (stream[900][0], "cam", np.array([stream[900][0], np.inf, 0, 0, 0, 1, 0.01, 0]))
+        900, (stream[900][0], "camera", np.array([stream[900][0], np.inf, 0, 0, 0, 1, 0.01, 0]))
     )
     est = run(f, stream)
     assert f.bad_input == 2 and np.all(np.isfinite(est))

@@ -1,10 +1,11 @@
 """Event log and replay: bit-for-bit reproduction, corrupt rows reported by line (CPython)."""
 
 import numpy as np
+import pytest
 
 from pi import models, replay
 from pi.eventlog import EventLog, read_log
-from pi.runner import run
+from pi.runner import UnknownKind, run
 from sim.trajectory import Segment, events, generate
 
 PATH = [Segment(t=0.5), Segment(300, 100, 0.5, 2.0), Segment(t=1.0)]
@@ -57,3 +58,30 @@ def test_corrupt_rows_are_reported_with_their_line_and_the_rest_is_used(tmp_path
 def test_a_missing_log_is_a_clear_error(tmp_path, capsys):
     assert replay.main([str(tmp_path / "nope.csv")]) == 2
     assert "cannot read" in capsys.readouterr().err
+
+
+def test_old_logs_with_gps_rows_replay_the_same(tmp_path):
+    path, est = _logged_run(tmp_path, "ekf")
+    text = path.read_text()
+    assert ",CAMERA," in text and ",GPS," not in text
+    old = tmp_path / "old.csv"
+    old.write_text(text.replace(",CAMERA,", ",GPS,"))  # the camera pose's name before one name
+    new_log, old_log = read_log(str(path)), read_log(str(old))
+    assert not old_log.problems and old_log.inputs == new_log.inputs
+    assert sum(1 for _t, k, _r in old_log.inputs if k == "camera") > 10
+    assert np.array_equal(replay.replay(old_log), est)
+
+
+def test_the_runner_refuses_an_unknown_input_kind():
+    d = generate(PATH, seed=21)
+    stream = events(d)
+    cam = next(e for e in stream if e[1] == "camera")
+    bad = [(cam[0], "cam", cam[2])]  # the camera pose's old runner name: not guessed any more
+    filt = models.make("ekf")
+    with pytest.raises(UnknownKind, match="cam"):
+        run(filt, bad)
+    refused = {}
+    clean = run(models.make("ekf"), stream, refused=refused)
+    mixed = run(models.make("ekf"), stream[:500] + bad * 3 + stream[500:], refused=refused)
+    assert refused == {"cam": 3}
+    assert np.array_equal(clean, mixed)  # the refused rows changed nothing
