@@ -58,6 +58,7 @@ def world_main(args):
 
     robot.start()
     pending = []  # (t_publish_s, frame) waiting out the glass-to-glass latency
+    t0_mono = time.monotonic()  # wall time of simulated time 0 (s): the loop below paces to it
 
     def shoot(_dt):
         t = clock.now_us / 1e6
@@ -81,7 +82,6 @@ def world_main(args):
             camera.log.append((t + t0_mono, x, y, th, np.nan, np.nan, np.nan, None))
 
     robot.every(int(round(1e6 / sc["camera"]["fps"])), shoot)
-    t0_mono = time.monotonic()
     t_end = t0_mono + args.duration
     while time.monotonic() < t_end:
         target = int((time.monotonic() - t0_mono) * 1e6)
@@ -167,8 +167,25 @@ def _free_port():
     return port
 
 
+def _spawn(argv, env, merge_stderr=True):
+    """`python -m argv...` in the repository root, stdout piped (stderr too, unless merge_stderr is
+    False: then it goes to ours)."""
+    return subprocess.Popen(
+        [sys.executable, "-m"] + [str(a) for a in argv],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT if merge_stderr else None,
+        text=True,
+        cwd=ROOT,
+        env=env,
+    )
+
+
 def run(sc, out_dir, progress=print):
-    """Run a scenario in realtime; returns (truth, supervisor log path, camera stats, camera log, wall s)."""
+    """Run a scenario in realtime.
+
+    Returns (truth, supervisor log path, supervisor status, camera log, t_start, wall s): truth and
+    the log in monotonic time, t_start the monotonic time of the scenario's start (s).
+    """
     from pi.client import Client
 
     wall0 = time.perf_counter()
@@ -179,30 +196,10 @@ def run(sc, out_dir, progress=print):
     env = dict(os.environ, PYTHONPATH=ROOT)
     cam_over = json.dumps({"resolution": [1280, 720], "fps": min(15.0, sc["camera"]["fps"])})
     warm = 4.0  # s before the scenario starts: processes start, the camera finds the table
-    world = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "sim.realtime",
-            "world",
-            "--scenario",
-            sc["path"],
-            "--seed",
-            str(sc["seed"]),
-            "--duration",
-            str(total + warm + 3.0),
-            "--calib-out",
-            calib,
-            "--truth-out",
-            truth_path,
-            "--camera-override",
-            cam_over,
-        ],
-        stdout=subprocess.PIPE,
-        text=True,
-        cwd=ROOT,
-        env=env,
-    )
+    world = _spawn(["sim.realtime", "world", "--scenario", sc["path"], "--seed", sc["seed"],
+                    "--duration", total + warm + 3.0, "--calib-out", calib,
+                    "--truth-out", truth_path, "--camera-override", cam_over],
+                   env, merge_stderr=False)  # fmt: skip
     procs = [world]
     relay = None
     try:
@@ -231,53 +228,16 @@ def run(sc, out_dir, progress=print):
             )
             for k, v in filt.items():
                 f.write("%s = %r\n" % (k, float(v)))
-        sup = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "pi.supervisor",
-                "--config",
-                cfg_path,
-                "--duration",
-                str(total + warm + 2.0),
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            cwd=ROOT,
-            env=env,
-        )
+        sup = _spawn(["pi.supervisor", "--config", cfg_path, "--duration", total + warm + 2.0], env)
         procs.append(sup)
         relay = Relay(
             ("127.0.0.1", udp_port), net["delay_ms"], net["jitter_ms"], net["loss"], sc["seed"]
         )
-        vis = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "vision_server",
-                "run",
-                "--source",
-                "http://127.0.0.1:%d/" % info["mjpeg"],
-                "--calib",
-                calib,
-                "--field",
-                "eurobot2025",
-                "--robot",
-                "%d:%r" % (rb["marker_id"], float(rb["marker_height_mm"])),
-                "--send",
-                "127.0.0.1:%d" % relay.port,
-                "--duration",
-                str(total + warm + 1.0),
-                "--report-s",
-                "5",
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            cwd=ROOT,
-            env=env,
-        )
+        vis = _spawn(["vision_server", "run", "--source", "http://127.0.0.1:%d/" % info["mjpeg"],
+                      "--calib", calib, "--field", "eurobot2025",
+                      "--robot", "%d:%r" % (rb["marker_id"], float(rb["marker_height_mm"])),
+                      "--send", "127.0.0.1:%d" % relay.port, "--duration", total + warm + 1.0,
+                      "--report-s", "5"], env)  # fmt: skip
         procs.append(vis)
         client = None
         for _ in range(100):
