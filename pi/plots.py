@@ -58,3 +58,17 @@ def trajectory_plot(path, estimates, truth=None, camera=None, title=None, errors
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def loss_plot(path, history, ylabel):
+    """The loss of each evaluation of a tuning run (pi.tune); non-finite values left out."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    h = np.array([v if np.isfinite(v) else np.nan for v in history])
+    ax.plot(h, ".-", lw=0.8)
+    ax.set_xlabel("evaluation (delay scan, then L-BFGS-B)")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

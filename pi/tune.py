@@ -1,6 +1,6 @@
 """Tune the filter from recorded runs: no ground truth needed (host).
 
-    python -m pi.tune LOG... [--holdout LOG...] [--model ekf|ekf_thesis] --out tuned.toml
+    python -m pi.tune LOG... [--holdout LOG...] [--model NAME] --out tuned.toml
                      [--params cam_delay,accel_noise,cam_sigma_scale,cam_time_sigma] [--plot loss.png]
 
 The criterion is the likelihood of the camera innovations: with the right noise and the right camera
@@ -11,7 +11,9 @@ then L-BFGS-B with finite-difference gradients on all parameters (log scale for 
 has ground truth beside it (LOG.truth.csv, written by the simulator), the before/after table also
 shows the position RMSE, and --supervised minimises that instead.
 
-The output file has a [filter] (or [thesis]) section that the supervisor's config takes as it is.
+--model: any model of pi.models with tunable settings (ekf, the default; ekf_thesis, whose Q and R
+are fitted by the same criterion on its own camera innovations). The output file has the model's
+section ([filter], [thesis]) that the supervisor's config takes as it is.
 """
 
 import argparse
@@ -268,19 +270,10 @@ def main(argv=None):
         "tune: wrote %s (%d evaluations, %.1f s)" % (args.out, prob.evals, time.perf_counter() - t0)
     )
     if args.plot:
-        import matplotlib
+        from pi.plots import loss_plot
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(7, 4))
-        h = np.array([v if math.isfinite(v) else np.nan for v in history])
-        ax.plot(h, ".-", lw=0.8)
-        ax.set_xlabel("evaluation (delay scan, then L-BFGS-B)")
-        ax.set_ylabel("supervised RMSE (mm)" if args.supervised else "mean innovation NLL per pose")
-        ax.grid(alpha=0.3)
-        fig.tight_layout()
-        fig.savefig(args.plot, dpi=110)
+        ylabel = "supervised RMSE (mm)" if args.supervised else "mean innovation NLL per pose"
+        loss_plot(args.plot, history, ylabel)
         print("tune: loss plot %s" % args.plot)
     return 0
 

@@ -31,7 +31,10 @@ def test_the_thesis_model_has_a_likelihood():
 def test_tuning_the_thesis_model_changes_q_r_and_lowers_its_loss(tmp_path):
     logs = [_log(tmp_path, 3), _log(tmp_path, 4)]
     out = tmp_path / "thesis.toml"
-    assert tune.main(logs + ["--model", "ekf_thesis", "--out", str(out), "--maxiter", "6"]) == 0
+    png = tmp_path / "loss.png"
+    argv = logs + ["--model", "ekf_thesis", "--out", str(out), "--maxiter", "6", "--plot", str(png)]
+    assert tune.main(argv) == 0
+    assert png.stat().st_size > 1000
     tuned = tomllib.loads(out.read_text())["thesis"]
     default = models.settings_dict(models.settings_for("ekf_thesis"))
     assert set(tuned) == set(models.get("ekf_thesis").tune_default)
