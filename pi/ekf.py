@@ -160,9 +160,9 @@ class Ekf(Filter):
         z = (x, y, theta, max(sigma_xy * s.cam_sigma_scale, s.cam_sigma_min),
              max(sigma_theta * s.cam_sigma_scale, s.cam_theta_sigma_min))  # fmt: skip
         if not self.initialized:
-            for sample in self._buf.imu:  # the IMU yaw at the capture time aligns psi
-                if sample[0] <= t_c:
-                    self._yaw = sample[3]
+            for t_s, _bx, _by, yaw_s in self._buf.imu:  # the IMU yaw at the capture time aligns psi
+                if t_s <= t_c:
+                    self._yaw = yaw_s
             self._initialize(t_c, x, y, theta)
             self._last_cam_t = t_c
             if self._last_imu_t is not None:
@@ -226,7 +226,7 @@ class Ekf(Filter):
         step = 1.0 / s.ekf_hz
         buf = self._buf
         acc = self._acc
-        while buf.imu and buf.imu[0][0] <= t_h:
+        while buf.imu_due(t_h):
             t, bx, by, yaw = buf.imu.popleft()
             self._k_ekf += 1
             if t <= self.t:

@@ -20,9 +20,13 @@ class Buffers:
         self.cmd = deque()
         self.cam = []
 
+    def imu_due(self, t):
+        """The oldest buffered IMU sample is at or before t (s)."""
+        return bool(self.imu) and self.imu[0][0] <= t
+
     def add_camera(self, t_capture, z):
         """Insert a camera pose by capture time (late poses arrive out of order)."""
-        keys = [c[0] for c in self.cam]
+        keys = [t_c for t_c, _z in self.cam]
         self.cam.insert(bisect.bisect_right(keys, t_capture), (t_capture, z))
 
     def cameras_until(self, t):

@@ -59,10 +59,10 @@ class OutputPredictor:
         d = np.array([x[S.PX] - row[PX], x[S.PY] - row[PY], x[S.VX] - row[VX], x[S.VY] - row[VY]])
         self.ring += d
         o = self.o
-        o[PX] += d[0]
-        o[PY] += d[1]
-        o[VX] += d[2]
-        o[VY] += d[3]
+        o[PX] += d[PX]
+        o[PY] += d[PY]
+        o[VX] += d[VX]
+        o[VY] += d[VY]
 
     def blind(self, x, t, horizon):
         """Without IMU: the EKF state x at t carried horizon s to the present at constant velocity."""
