@@ -95,9 +95,9 @@ class ThesisEkf(Filter):
         Si = np.linalg.inv(S_)
         K = P @ H.T @ Si
         y = np.array([zx, zy]) - H @ self.x
-        sign, logdet = np.linalg.slogdet(S_)
-        if sign > 0:
-            self.nll += 0.5 * (float(y @ Si @ y) + logdet)
+        det = S_[0, 0] * S_[1, 1] - S_[0, 1] * S_[1, 0]  # 2 x 2: no slogdet call on the hot path
+        if det > 0.0:
+            self.nll += 0.5 * (float(y @ Si @ y) + math.log(det))
             self.nll_count += 1
         self.x += K @ y
         self.P = (np.eye(5) - K @ H) @ P
