@@ -4,8 +4,8 @@ Pure: numpy only, no I/O, no clock. Time is whatever the caller passes (seconds,
 
 Late camera poses are fused at their capture time the way PX4's EKF2 does it: the EKF runs
 `cam_delay + horizon_margin` seconds behind the newest IMU sample, where every measurement has
-already arrived, and
-takes IMU samples, commands and camera poses from time-ordered buffers as its time reaches theirs.
+already arrived, and takes IMU samples, commands and camera poses from time-ordered buffers as its
+time reaches theirs.
 An output predictor integrates each IMU sample at once from the EKF's latest estimate and is
 corrected to it after every EKF step, so the pose is current at IMU rate.
 
@@ -18,11 +18,12 @@ Model (state in pi/state.py, at the IMU's point):
       commanded twist   z = (vx, vy, wz)_body  h = R(th)^T v - om J r_imu, om    weak prior (slip)
       zero velocity     z = 0                  h = (v, om)                       at standstill
 Every update is a Joseph-form update; innovation angles are wrapped; P is kept symmetric.
-Where things live: the model (f, F, Q and each measurement's (residual, H, R)) in pi/ekf_model.py,
-the input buffers and IMU accumulator in pi/horizon.py, the output predictor in pi/output.py; this
-class schedules them.
 A camera pose is gated by its Mahalanobis distance; after reinit_after rejections in a row the
 filter trusts the camera and re-initialises.
+
+Where things live: the model (f, F, Q and each measurement's (residual, H, R)) in pi/ekf_model.py,
+the input buffers and IMU accumulator in pi/horizon.py, the output predictor in pi/output.py; Ekf
+here schedules them.
 """
 
 import math

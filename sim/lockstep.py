@@ -9,6 +9,7 @@ commands the chassis. Faster than real time.
 import os
 import time
 
+from pi import models
 from pi.links import BoardPort
 from pi.supervisor import Supervisor
 from sim.camera import CameraRig
@@ -48,7 +49,7 @@ def supervisor_config(sc, log_dir):
     filt.update(sc["filter"])
     return {
         "supervisor": {"marker_id": rb["marker_id"], "log_dir": log_dir, "log_flush_s": 5.0},
-        "filter": filt,
+        models.section_of("ekf"): filt,  # the supervisor runs the default filter
     }
 
 

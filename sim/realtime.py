@@ -19,6 +19,7 @@ import time
 
 import numpy as np
 
+from sim.lockstep import supervisor_config
 from sim.scenario import command_at, duration
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -167,6 +168,22 @@ def _free_port():
     return port
 
 
+def _toml(cfg):
+    """A config dict of sections (flat values) as TOML: strings quoted, ints as ints, else floats."""
+    out = []
+    for name, values in cfg.items():
+        out.append("[%s]" % name)
+        for k, v in values.items():
+            if isinstance(v, str):
+                out.append('%s = "%s"' % (k, v))
+            elif isinstance(v, int) and not isinstance(v, bool):
+                out.append("%s = %d" % (k, v))
+            else:
+                out.append("%s = %r" % (k, float(v)))
+        out.append("")
+    return "\n".join(out)
+
+
 def _spawn(argv, env, merge_stderr=True):
     """`python -m argv...` in the repository root, stdout piped (stderr too, unless merge_stderr is
     False: then it goes to ours)."""
@@ -206,28 +223,14 @@ def run(sc, out_dir, progress=print):
         info = json.loads(world.stdout.readline())
         udp_port, api_port = _free_port(), _free_port()
         cfg_path = os.path.join(out_dir, "supervisor.toml")
-        cam, net, rb = sc["camera"], sc["network"], sc["robot"]
-        filt = {
-            "imu_x": float(rb["imu_mm"][0]),
-            "imu_y": float(rb["imu_mm"][1]),
-            "cam_delay": (cam["latency_ms"] + net["delay_ms"]) / 1000.0,
-        }
-        filt.update(sc["filter"])
+        net, rb = sc["network"], sc["robot"]
+        cfg = supervisor_config(sc, os.path.join(out_dir, "logs"))
+        sup_cfg = cfg["supervisor"]
+        sup_cfg.pop("log_flush_s")  # the default: a realtime run flushes like the robot
+        sup_cfg.update(chassis_port=info["chassis"], lift_port=info["lift_imu"],
+                       udp_port=udp_port, api_port=api_port, reopen_s=0.2)  # fmt: skip
         with open(cfg_path, "w") as f:
-            f.write(
-                '[supervisor]\nchassis_port = "%s"\nlift_port = "%s"\nudp_port = %d\napi_port = %d\n'
-                'marker_id = %d\nlog_dir = "%s"\nreopen_s = 0.2\n\n[filter]\n'
-                % (
-                    info["chassis"],
-                    info["lift_imu"],
-                    udp_port,
-                    api_port,
-                    rb["marker_id"],
-                    os.path.join(out_dir, "logs"),
-                )
-            )
-            for k, v in filt.items():
-                f.write("%s = %r\n" % (k, float(v)))
+            f.write(_toml(cfg))
         sup = _spawn(["pi.supervisor", "--config", cfg_path, "--duration", total + warm + 2.0], env)
         procs.append(sup)
         relay = Relay(
