@@ -113,6 +113,7 @@ class Ekf(Filter):
         self.reinits = 0
         self.bad_input = 0
         self.ekf_steps = 0
+        self._q, self._q_dt = None, None  # the last process noise and its step (s)
 
     # ---- public inputs -----------------------------------------------------------------------
     def imu(self, t, ax, ay, yaw):
@@ -317,7 +318,9 @@ class Ekf(Filter):
             return
         dt = min(dt, MAX_STEP)  # a long gap: bound the step, covariance still grows
         self.x, F = M.transition(self.x, dt, ax, ay)
-        self.P = F @ self.P @ F.T + M.process_noise(dt, self.s)
+        if dt != self._q_dt:  # steps mostly repeat one dt: build Q only when it changes
+            self._q, self._q_dt = M.process_noise(dt, self.s), dt
+        self.P = F @ self.P @ F.T + self._q
 
     def _update(self, y, H, R):
         """Joseph-form update with innovation y (m,), Jacobian H (m, N), noise R (m, m)."""
