@@ -71,9 +71,8 @@ class Supervisor:
         self.clock = clock
         self.s = supervisor_settings(cfg.get("supervisor"))
         s = self.s
-        section = "thesis" if s.model == "ekf_thesis" else "filter"
-        self.filter = models.make(s.model, cfg.get(section))
-        fs = models.settings_for(s.model, cfg.get(section))
+        fs = models.from_config(s.model, cfg)
+        self.filter = models.get(s.model).build(fs)
         self.validator = datagram.PoseValidator(read_key(s.hmac_key_file), s.max_pose_age_ms)
         ports = ports or {}
         self.chassis = ports.get("chassis") or BoardPort(
@@ -215,7 +214,7 @@ class Supervisor:
             self.opponents[marker] = (now, x, y, theta)
             return False
         self.counters["poses"] += 1
-        feed(self.filter, "cam", (now, x, y, theta, age_ms / 1000.0, sxy, sth), self.log)
+        feed(self.filter, "camera", (now, x, y, theta, age_ms / 1000.0, sxy, sth), self.log)
         return True
 
     def pump(self, now):
@@ -225,7 +224,7 @@ class Supervisor:
         self._periodic(now)
 
     def _imu_lost(self, now):
-        return self.last_imu is None or now - self.last_imu > 0.2
+        return self.last_imu is None or now - self.last_imu > self.s.imu_lost_s
 
     def _periodic(self, now):
         s = self.s
@@ -238,7 +237,7 @@ class Supervisor:
             dt = 1.0 / s.cmd_hz
             self._next_cmd = now + dt
             vx, vy, wz = self._body_target(now)
-            if s.stop_on_imu_loss and self._imu_lost(now) and s.model != "vision_only":
+            if s.stop_on_imu_loss and self._imu_lost(now) and models.get(s.model).uses_imu:
                 vx = vy = wz = 0.0
             if self.chassis.up:
                 self.chassis.link.send(schema.CHASSIS_CMD, (vx, vy, wz))

@@ -1,6 +1,6 @@
 """Tune the filter from recorded runs: no ground truth needed (host).
 
-    python -m pi.tune LOG... [--holdout LOG...] [--model ekf|ekf_thesis] --out tuned.toml
+    python -m pi.tune LOG... [--holdout LOG...] [--model NAME] --out tuned.toml
                      [--params cam_delay,accel_noise,cam_sigma_scale,cam_time_sigma] [--plot loss.png]
 
 The criterion is the likelihood of the camera innovations: with the right noise and the right camera
@@ -11,7 +11,9 @@ then L-BFGS-B with finite-difference gradients on all parameters (log scale for 
 has ground truth beside it (LOG.truth.csv, written by the simulator), the before/after table also
 shows the position RMSE, and --supervised minimises that instead.
 
-The output file has a [filter] (or [thesis]) section that the supervisor's config takes as it is.
+--model: any model of pi.models with tunable settings (ekf, the default; ekf_thesis, whose Q and R
+are fitted by the same criterion on its own camera innovations). The output file has the model's
+section ([filter], [thesis]) that the supervisor's config takes as it is.
 """
 
 import argparse
@@ -27,22 +29,6 @@ from pi.eventlog import read_log
 from pi.runner import errors, run
 
 TOO_OLD_COST = 10.0  # NLL charged for a pose the filter could not fuse (behind its horizon)
-
-# name -> (lower, upper, log scale)
-PARAMS = {
-    "cam_delay": (0.0, 0.6, False),
-    "accel_noise": (2.0, 2000.0, True),
-    "cam_sigma_scale": (0.1, 20.0, True),
-    "cam_time_sigma": (0.001, 0.2, True),
-    "slip_frac": (0.01, 2.0, True),
-    "imu_yaw_noise": (1e-4, 0.1, True),
-}
-THESIS_PARAMS = {
-    "q_pos": (1e-4, 1e3, True),
-    "q_vel": (1e-4, 1e3, True),
-    "r_loc": (0.1, 1e4, True),
-    "r_rot": (1e-7, 1e-1, True),
-}
 
 
 def load_truth(log_path):
@@ -61,7 +47,8 @@ class Problem:
         self.model = model
         self.names = names
         self.base = dict(base)
-        self.table = THESIS_PARAMS if model == "ekf_thesis" else PARAMS
+        self.spec = models.get(model)
+        self.table = self.spec.tunable
         self.supervised = supervised
         self.evals = 0
 
@@ -79,9 +66,7 @@ class Problem:
         s = dict(self.base)
         for name, u in zip(self.names, v):
             s[name] = float(self._from_unit(name, u))
-        if self.model == "ekf":
-            s["gate"] = 100.0  # tuning sees every pose: a gate would make the criterion jump
-            s["reinit_after"] = 1000
+        s.update(self.spec.tune_fixed)  # e.g. no gate: it would make the criterion jump
         return s
 
     def to_x(self, settings):
@@ -107,11 +92,11 @@ class Problem:
             est = run(f, log.inputs)
             if not np.all(np.isfinite(est)) or not np.all(np.isfinite(f.P)):
                 return float("inf"), None
-            if self.model == "ekf":
-                # A pose that arrived behind the fusion horizon was never fused: it must cost, or
-                # a delay that drops the hard poses would look better than the right one.
-                nll += f.nll + TOO_OLD_COST * f.too_old
-                n += f.nll_count + f.too_old
+            # A pose that arrived behind the fusion horizon was never fused: it must cost, or
+            # a delay that drops the hard poses would look better than the right one.
+            too_old = getattr(f, "too_old", 0)
+            nll += f.nll + TOO_OLD_COST * too_old
+            n += f.nll_count + too_old
             if truth is not None and len(est):
                 pos, _yaw = errors(est, truth[:, 0], truth[:, 1:4])
                 rmse.append(float(np.sqrt(np.mean(pos**2))))
@@ -189,7 +174,7 @@ def tune(problem, progress=print, maxiter=25):
 
 
 def write_params(path, model, settings, names, note):
-    section = "thesis" if model == "ekf_thesis" else "filter"
+    section = models.section_of(model)
     with open(path, "w") as f:
         f.write(
             "# Tuned by `python -m pi.tune` (%s)\n# Copy this section into the supervisor's config.\n"
@@ -218,11 +203,12 @@ def main(argv=None):
     )
     ap.add_argument("logs", nargs="+", help="event logs to train on")
     ap.add_argument("--holdout", nargs="*", default=[], help="logs to report on, not trained on")
-    ap.add_argument("--model", choices=("ekf", "ekf_thesis"), default="ekf")
+    tunable = [m for m in models.MODELS if models.get(m).tunable]
+    ap.add_argument("--model", choices=tunable, default="ekf")
     ap.add_argument(
         "--params", help="comma-separated settings to tune (default: the model's usual set)"
     )
-    ap.add_argument("--start", help="TOML whose [filter]/[thesis] section is the starting point")
+    ap.add_argument("--start", help="TOML whose section of the model is the starting point")
     ap.add_argument(
         "--supervised", action="store_true", help="minimise position RMSE (logs need truth)"
     )
@@ -236,16 +222,9 @@ def main(argv=None):
     except (OSError, ValueError) as e:
         print("tune: error: %s" % e, file=sys.stderr)
         return 2
-    table = THESIS_PARAMS if args.model == "ekf_thesis" else PARAMS
-    names = (
-        args.params.split(",")
-        if args.params
-        else (
-            list(THESIS_PARAMS)
-            if args.model == "ekf_thesis"
-            else ["cam_delay", "accel_noise", "cam_sigma_scale", "cam_time_sigma"]
-        )
-    )
+    spec = models.get(args.model)
+    table = spec.tunable
+    names = args.params.split(",") if args.params else list(spec.tune_default)
     bad = [n for n in names if n not in table]
     if bad:
         print(
@@ -257,9 +236,7 @@ def main(argv=None):
     if args.start:
         from pi.settings import load_toml
 
-        base.update(
-            load_toml(args.start).get("thesis" if args.model == "ekf_thesis" else "filter", {})
-        )
+        base.update(load_toml(args.start).get(spec.section, {}))
     elif train[0][1].model == args.model:
         base.update(train[0][1].settings)
     prob = Problem(train, args.model, names, base, args.supervised)
@@ -270,9 +247,8 @@ def main(argv=None):
     best, history = tune(prob, maxiter=args.maxiter)
     after = {"train": prob.evaluate(best), "holdout": prob.evaluate(best, hold) if hold else None}
     final = dict(best)
-    if args.model == "ekf":
-        final["gate"] = base.get("gate", 5.0)
-        final["reinit_after"] = base.get("reinit_after", 10)
+    for k in spec.tune_fixed:  # forced only while tuning: the file keeps the starting values
+        final[k] = base[k]
     write_params(
         args.out, args.model, final, names, "%d logs, %d evaluations" % (len(train), prob.evals)
     )
@@ -294,19 +270,10 @@ def main(argv=None):
         "tune: wrote %s (%d evaluations, %.1f s)" % (args.out, prob.evals, time.perf_counter() - t0)
     )
     if args.plot:
-        import matplotlib
+        from pi.plots import loss_plot
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(7, 4))
-        h = np.array([v if math.isfinite(v) else np.nan for v in history])
-        ax.plot(h, ".-", lw=0.8)
-        ax.set_xlabel("evaluation (delay scan, then L-BFGS-B)")
-        ax.set_ylabel("supervised RMSE (mm)" if args.supervised else "mean innovation NLL per pose")
-        ax.grid(alpha=0.3)
-        fig.tight_layout()
-        fig.savefig(args.plot, dpi=110)
+        ylabel = "supervised RMSE (mm)" if args.supervised else "mean innovation NLL per pose"
+        loss_plot(args.plot, history, ylabel)
         print("tune: loss plot %s" % args.plot)
     return 0
 
