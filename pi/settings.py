@@ -1,9 +1,11 @@
 """Settings of the filters and the supervisor: one table each, units and bounds (host).
 
 Read from one TOML file (`[filter]`, `[thesis]`, `[supervisor]` sections); a bad value fails at start
-with a message that names the section, the key and the allowed range.
+with a message that names the section, the key and the allowed range; an unknown section or key
+fails naming the closest known one. check_config() checks every section whatever the model.
 """
 
+import difflib
 import tomllib
 
 from portable.settings import Settings, SettingsError
@@ -58,12 +60,13 @@ SUPERVISOR = (
     ("chassis_port", "/dev/ttyAMA3", None, None, "", "serial port of the chassis board"),
     ("lift_port", "/dev/ttyAMA4", None, None, "", "serial port of the lift/IMU board"),
     ("baud", 460800, 9600, 4000000, "bit/s", "both board links"),
-    ("udp_bind", "0.0.0.0", None, None, "", "address to receive camera poses on"),
+    ("udp_bind", "0.0.0.0", None, None, "", "address to receive camera poses on (the Wi-Fi side's, or all)"),
     ("udp_port", 5005, 0, 65535, "", "camera pose port (0: any free port)"),
     ("api_host", "127.0.0.1", None, None, "", "robot-program API address (keep it local)"),
     ("api_port", 5006, 0, 65535, "", "robot-program API port, JSON lines over TCP (0: any free)"),
     ("marker_id", 1, 0, 1000, "", "our robot's ArUco id; other ids are opponents"),
-    ("hmac_key_file", "", None, None, "", "file with the camera datagrams' shared key; '' = none"),
+    ("hmac_key_file", "", None, None, "", "file with the camera datagrams' shared key (python -m pi.keygen)"),
+    ("insecure_udp", False, None, None, "", "true: accept unsigned camera poses without a key (trusted network only)"),
     ("max_pose_age_ms", 400.0, 1.0, 5000.0, "ms", "camera poses older than this are stale"),
     ("model", "ekf", None, None, "", "ekf | ekf_thesis | vision_only | imu_only"),
     ("log_dir", "logs", None, None, "", "event logs are written here, one file per start"),
@@ -78,8 +81,37 @@ SUPERVISOR = (
     ("motor_lag_s", 0.06, 0.0, 1.0, "s", "time constant of the wheels behind the ramp (motor + link)"),
     ("speed_limit", 1500.0, 10.0, 30000.0, "mm/s", "API velocities are clamped to this"),
     ("omega_limit", 10.0, 0.1, 30.0, "rad/s", "API yaw rates are clamped to this"),
+    ("max_clients", 16, 1, 1000, "", "API connections; at the cap the longest-idle one is closed for a new one"),
+    ("client_idle_s", 60.0, 1.0, 86400.0, "s", "an API client that sends nothing this long is closed (subscribers too)"),
+    ("imu_lost_s", 0.2, 0.01, 5.0, "s", "no IMU sample this long: the IMU is lost (robot held, poses imu_stale)"),
+    ("health_s", 5.0, 0.5, 600.0, "s", "period of the health summary line on stdout (the journal)"),
+    ("camera_warn_s", 1.0, 0.1, 60.0, "s", "warn when our camera pose has been silent this long"),
+    ("imu_warn_hz", 100.0, 1.0, 2000.0, "Hz", "warn when the IMU rate over the last second falls below this"),
 )
 # fmt: on
+
+
+SECTIONS = {"supervisor": SUPERVISOR, "filter": FILTER, "thesis": THESIS}
+
+
+def _closest(name, known):
+    near = difflib.get_close_matches(str(name), sorted(known), n=1, cutoff=0.5)
+    return " (did you mean %r?)" % near[0] if near else " (known: %s)" % ", ".join(sorted(known))
+
+
+def check_config(cfg):
+    """The supervisor settings of a parsed TOML config, after checking every section (whatever
+    the model): unknown sections and keys, types, integers and bounds. Raises SettingsError."""
+    if not isinstance(cfg, dict):
+        raise SettingsError("the configuration must be a TOML table")
+    for name, value in cfg.items():
+        if name not in SECTIONS:
+            raise SettingsError("unknown section [%s]%s" % (name, _closest(name, SECTIONS)))
+        if not isinstance(value, dict):
+            raise SettingsError("[%s] must be a section (a table of settings), not %r" % (name, value))
+    filter_settings(cfg.get("filter"))
+    thesis_settings(cfg.get("thesis"))
+    return supervisor_settings(cfg.get("supervisor"))
 
 
 def supervisor_settings(overrides=None):
@@ -103,7 +135,13 @@ def load_toml(path):
 
 
 def section(table, values, name):
-    """Settings of one section; errors name it ('[filter] gate = ...')."""
+    """Settings of one section; errors name it ('[filter] gate = ...') and the closest known key."""
+    if values is not None and not isinstance(values, dict):
+        raise SettingsError("[%s] must be a section (a table of settings)" % name)
+    known = [row[0] for row in table]
+    for key in values or {}:
+        if key not in known:
+            raise SettingsError("[%s] unknown setting %r%s" % (name, key, _closest(key, known)))
     try:
         return Settings(table, values or {})
     except SettingsError as e:

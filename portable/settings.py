@@ -1,7 +1,9 @@
 """Settings with units and bounds, validated once at start (runs on MicroPython and CPython).
 
 A table is a tuple of (name, default, lo, hi, unit, doc). Numbers are checked against [lo, hi];
-entries with lo None are checked only for type (pins, choices given in doc).
+a setting whose default is an integer takes integers only (a float default takes either);
+entries with lo None are checked only for type (pins, choices given in doc; a bool default takes
+true/false only).
 """
 
 import math
@@ -41,12 +43,16 @@ class Settings:
 
 def _check(name, value, lo, hi, unit, default):
     if lo is None:
+        if isinstance(default, bool) and not isinstance(value, bool):
+            raise SettingsError("setting %s must be true or false" % name)
         if default is not None and value is not None and type(value) is not type(default):
             if not (isinstance(default, (tuple, list)) and isinstance(value, (tuple, list))):
                 raise SettingsError("setting %s must be like %r" % (name, default))
         return
     if not isinstance(value, (int, float)) or isinstance(value, bool):
         raise SettingsError("setting %s must be a number in [%s, %s] %s" % (name, lo, hi, unit))
+    if isinstance(default, int) and not isinstance(value, int):
+        raise SettingsError("setting %s must be an integer in [%s, %s] %s" % (name, lo, hi, unit))
     if isinstance(value, float) and (math.isnan(value) or math.isinf(value)):
         raise SettingsError("setting %s is not finite" % name)
     if value < lo or value > hi:

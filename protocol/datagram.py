@@ -2,10 +2,22 @@
 
 Layout: MAGIC (2) | fingerprint u32 LE | camera_pose payload | HMAC-SHA256 (32, if keyed)
 The HMAC covers everything before it, so another laptop on the same Wi-Fi cannot inject poses.
+
+seq is (boot epoch << 32) | counter: the sender draws a random 32-bit epoch at start and counts
+from 1. The receiver keeps one replay window per (marker, epoch) stream (ReplayGuard), so a
+restart of either side needs no stored state and one sender's bad seq cannot block another's.
 """
 
 import hashlib
 import struct
+
+try:  # CPython: the C implementation (about 1 us a datagram instead of ~17 us)
+    import hmac as _hmac
+
+    _digest = _hmac.digest
+    _compare = _hmac.compare_digest
+except (ImportError, AttributeError):  # MicroPython has no hmac module
+    _digest = _compare = None
 
 from protocol.codec import CodecError, decode_payload, encode_payload
 from protocol.schema import BY_ID, CAMERA_POSE, FINGERPRINT, field_index
@@ -22,6 +34,16 @@ _SXY = field_index(CAMERA_POSE, "sigma_xy")
 _STH = field_index(CAMERA_POSE, "sigma_theta")
 _X = field_index(CAMERA_POSE, "x")
 _Y = field_index(CAMERA_POSE, "y")
+_TH = field_index(CAMERA_POSE, "theta")
+_MARKER = field_index(CAMERA_POSE, "marker_id")
+KEY_MIN = 16  # bytes: the shortest key read_key accepts (pi.keygen writes 64 hex characters)
+MAX_SIGMA_XY = 10000.0  # mm: a camera sigma above this is not a measurement
+MAX_SIGMA_THETA = 3.1416  # rad
+MAX_THETA = 6.2832  # rad: |theta| beyond one turn is not a pose
+WINDOW = 64  # counters: how far behind the newest a datagram may arrive (reordering)
+STREAMS_PER_MARKER = 4  # live (marker, epoch) streams kept per marker
+STREAMS = 64  # live streams kept in all
+STREAM_IDLE_S = 1.0  # a stream may be replaced by a new epoch after this long silent
 
 REJECT_REASONS = (
     "bad_length",
@@ -37,8 +59,42 @@ REJECT_REASONS = (
 )
 
 
+class KeyFileError(ValueError):
+    """A key file that cannot be read or is too short; the message names the file."""
+
+
+def read_key(path):
+    """The shared HMAC key of a file: its bytes with surrounding whitespace stripped, at least
+    KEY_MIN (16) of them; None for an empty path. Raises KeyFileError."""
+    if not path:
+        return None
+    try:
+        with open(path, "rb") as f:
+            key = f.read().strip()
+    except OSError as e:
+        raise KeyFileError("key file %s: %s" % (path, e.args[-1])) from None
+    if len(key) < KEY_MIN:
+        raise KeyFileError(
+            "key file %s holds %d bytes, fewer than %d (make one with python -m pi.keygen)"
+            % (path, len(key), KEY_MIN)
+        )
+    return key
+
+
+def split_seq(seq):
+    """(epoch, counter) of a datagram seq."""
+    return seq >> 32, seq & 0xFFFFFFFF
+
+
+def make_seq(epoch, counter):
+    """The seq of the counter-th datagram (1, 2, ...) of the sender started with epoch (u32)."""
+    return ((epoch & 0xFFFFFFFF) << 32) | (counter & 0xFFFFFFFF)
+
+
 def hmac_sha256(key, msg):
-    """RFC 2104 HMAC-SHA256 (MicroPython has no hmac module)."""
+    """RFC 2104 HMAC-SHA256: hmac.digest where the runtime has it, else in pure Python."""
+    if _digest is not None:
+        return _digest(key, msg, "sha256")
     if len(key) > _BLOCK:
         key = hashlib.sha256(key).digest()
     key = bytes(key) + bytes(_BLOCK - len(key))
@@ -51,6 +107,8 @@ def hmac_sha256(key, msg):
 
 def _same(a, b):
     """Constant-time comparison of two equal-length byte strings."""
+    if _compare is not None:
+        return _compare(a, b)
     if len(a) != len(b):
         return False
     diff = 0
@@ -67,6 +125,79 @@ def encode_pose(values, key=None, fingerprint=FINGERPRINT):
     return body
 
 
+class ReplayGuard:
+    """Replay windows per (marker, epoch) stream: each counter is accepted once, up to WINDOW
+    behind the newest of its stream (small reordering passes). A new epoch opens a stream while
+    there is room, or replaces the longest-silent stream of the marker once that one has been
+    silent STREAM_IDLE_S; a replaced stream's epoch is retired and never accepted again.
+    """
+
+    def __init__(self, window=WINDOW, per_marker=STREAMS_PER_MARKER, streams=STREAMS,
+                 idle_s=STREAM_IDLE_S, retired=1024):  # fmt: skip
+        self.window = window
+        self.per_marker = per_marker
+        self.streams_max = streams
+        self.idle_s = idle_s
+        self.streams = {}  # (marker, epoch) -> [newest counter, bitmap of the window, last time]
+        self.retired = {}
+        self._retired_order = []
+        self._retired_max = retired
+
+    def verdict(self, marker, seq, now):
+        """'replayed' if the datagram may not be accepted, else None (nothing is recorded)."""
+        epoch, ctr = split_seq(seq)
+        st = self.streams.get((marker, epoch))
+        if st is None:
+            if (marker, epoch) in self.retired or self._victim(marker, now) is False:
+                return "replayed"
+            return None
+        d = st[0] - ctr
+        if d < 0:
+            return None
+        if d >= self.window or (st[1] >> d) & 1:
+            return "replayed"
+        return None
+
+    def accept(self, marker, seq, now):
+        """Record an accepted datagram (verdict() said None)."""
+        epoch, ctr = split_seq(seq)
+        key = (marker, epoch)
+        st = self.streams.get(key)
+        if st is None:
+            victim = self._victim(marker, now)
+            if victim is not None:
+                del self.streams[victim]
+                self._retire(victim)
+            self.streams[key] = [ctr, 1, now]
+            return
+        d = ctr - st[0]
+        if d > 0:
+            st[1] = ((st[1] << d) | 1) & ((1 << self.window) - 1) if d < self.window else 1
+            st[0] = ctr
+        else:
+            st[1] |= 1 << -d
+        st[2] = now
+
+    def _victim(self, marker, now):
+        """None: room for a new stream; a key: the stream it replaces; False: no room."""
+        mine = [k for k in self.streams if k[0] == marker]
+        pool = mine if len(mine) >= self.per_marker else None
+        if pool is None:
+            if len(self.streams) < self.streams_max:
+                return None
+            pool = list(self.streams)
+        oldest = min(pool, key=lambda k: self.streams[k][2])
+        if now - self.streams[oldest][2] < self.idle_s:
+            return False
+        return oldest
+
+    def _retire(self, key):
+        self.retired[key] = True
+        self._retired_order.append(key)
+        if len(self._retired_order) > self._retired_max:
+            self.retired.pop(self._retired_order.pop(0), None)
+
+
 class PoseValidator:
     """Checks datagrams and counts each reason for rejection (rejected[reason]).
 
@@ -74,27 +205,32 @@ class PoseValidator:
     bounds_mm: (xmin, ymin, xmax, ymax) outside which a pose is out of range.
     """
 
-    def __init__(self, key=None, max_age_ms=500.0, bounds_mm=(-500.0, -500.0, 3500.0, 2500.0)):
+    def __init__(self, key=None, max_age_ms=500.0, bounds_mm=(-500.0, -500.0, 3500.0, 2500.0),
+                 clock=None):  # fmt: skip
         self.key = key or None
         self.max_age_ms = max_age_ms
         self.bounds_mm = bounds_mm
-        self.last_seq = -1
+        self.guard = ReplayGuard()
+        self._clock = clock
         self.accepted = 0
         self.rejected = {}
         for reason in REJECT_REASONS:
             self.rejected[reason] = 0
 
-    def check(self, data):
-        """(values, None) for a good datagram, (None, reason) otherwise; never raises."""
-        reason = self._reason(data)
+    def check(self, data, now=None):
+        """(values, None) for a good datagram, (None, reason) otherwise; never raises.
+        now: arrival time (s) for the replay streams; default the clock given, else time.time()."""
+        if now is None:
+            now = self._clock() if self._clock is not None else _time()
+        reason = self._reason(data, now)
         if isinstance(reason, str):
             self.rejected[reason] += 1
             return None, reason
-        self.last_seq = reason[_SEQ]
+        self.guard.accept(reason[_MARKER], reason[_SEQ], now)
         self.accepted += 1
         return reason, None
 
-    def _reason(self, data):
+    def _reason(self, data, now):
         n = len(data)
         if n != PLAIN_SIZE and n != PLAIN_SIZE + MAC_SIZE:
             return "bad_length"
@@ -118,8 +254,21 @@ class PoseValidator:
         b = self.bounds_mm
         if not (b[0] <= values[_X] <= b[2] and b[1] <= values[_Y] <= b[3]):
             return "out_of_range"
-        if values[_SEQ] <= self.last_seq:
-            return "replayed"
+        if (
+            values[_SXY] > MAX_SIGMA_XY
+            or values[_STH] > MAX_SIGMA_THETA
+            or abs(values[_TH]) > MAX_THETA
+        ):
+            return "out_of_range"
+        replay = self.guard.verdict(values[_MARKER], values[_SEQ], now)
+        if replay is not None:
+            return replay
         if values[_AGE] > self.max_age_ms:
             return "stale"
         return values
+
+
+def _time():
+    import time
+
+    return time.time()

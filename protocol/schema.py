@@ -141,7 +141,7 @@ MESSAGES = (
         ("age_ms", "f", None, "ms from frame arrival to send"),
         ("sigma_xy", "f", None, "mm, 1-sigma position"),
         ("sigma_theta", "f", None, "rad, 1-sigma yaw"),
-        ("seq", "Q", 1, "monotonic across restarts"),
+        ("seq", "Q", 1, "(boot epoch << 32) | counter, see protocol.datagram"),
     ), "Robot pose from the vision server (UDP datagram, see protocol.datagram)."),
 )
 # fmt: on

@@ -17,6 +17,7 @@ import time
 
 import cv2
 
+from protocol import datagram
 from vision_server.calibrate import Board, calibrate, image_paths
 from vision_server.field import Field, FieldError, Robot
 from vision_server.lens import Calibration, CalibrationError
@@ -162,10 +163,16 @@ def cmd_locate(args):
 def cmd_run(args):
     calib = Calibration.load(args.calib)
     field = _field(args)
-    key = None
-    if args.key_file:
-        with open(args.key_file, "rb") as f:
-            key = f.read().strip()
+    try:
+        key = datagram.read_key(args.key_file)
+    except datagram.KeyFileError as e:
+        print("run: %s" % e, file=sys.stderr)
+        return 2
+    if key is None and not args.insecure:
+        print("run: no --key-file: the supervisor refuses unsigned poses unless its insecure_udp "
+              "= true; pass --insecure to send them anyway (make a key: python -m pi.keygen FILE)",
+              file=sys.stderr)  # fmt: skip
+        return 2
     src = open_source(args.source, loop=args.loop)
     loc = Locator(field, calib, recheck_every=args.recheck, full_every=args.full_every)
     sender = PoseSender(args.send, key)
@@ -268,6 +275,9 @@ def main(argv=None):
         "--send", action="append", default=[], help="HOST:PORT to send poses to (repeat)"
     )
     r.add_argument("--key-file", help="shared HMAC key file (same as the supervisor's)")
+    r.add_argument(
+        "--insecure", action="store_true", help="send unsigned poses (no key; trusted network only)"
+    )
     r.add_argument("--preview-port", type=int, help="serve an annotated MJPEG preview on this port")
     r.add_argument(
         "--recheck", type=int, default=30, help="re-check the camera pose every N frames"

@@ -1,5 +1,6 @@
 """Pose datagrams to one or more UDP addresses, with sequence, frame age and an HMAC (host)."""
 
+import os
 import socket
 import time
 
@@ -7,14 +8,16 @@ from protocol import datagram
 
 
 class PoseSender:
-    """send(robot_pose, t_frame) for each pose; the sequence keeps rising across restarts."""
+    """send(robot_pose, t_frame) for each pose; seq = a random boot epoch and a counter from 1."""
 
     def __init__(self, targets, key=None, clock=time.monotonic):
         self.targets = [self._addr(t) for t in targets]
         self.key = key
         self.clock = clock
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.seq = time.time_ns() // 1000  # microseconds since 1970: later runs start higher
+        self.epoch = int.from_bytes(os.urandom(4), "little")
+        self.count = 0
+        self.seq = datagram.make_seq(self.epoch, 0)
         self.sent = 0
         self.errors = 0
 
@@ -27,7 +30,8 @@ class PoseSender:
 
     def send(self, pose, t_frame):
         """Send one RobotPose; age = now - the frame's arrival time."""
-        self.seq += 1
+        self.count += 1
+        self.seq = datagram.make_seq(self.epoch, self.count)
         age_ms = max(0.0, (self.clock() - t_frame) * 1000.0)
         data = datagram.encode_pose((pose.id, pose.x, pose.y, pose.theta, age_ms, pose.sigma_xy,
                                      pose.sigma_theta, self.seq), self.key)  # fmt: skip
