@@ -66,7 +66,7 @@ SUPERVISOR = (
     ("api_port", 5006, 0, 65535, "", "robot-program API port, JSON lines over TCP (0: any free)"),
     ("marker_id", 1, 0, 1000, "", "our robot's ArUco id; other ids are opponents"),
     ("hmac_key_file", "", None, None, "", "file with the camera datagrams' shared key (python -m pi.keygen)"),
-    ("insecure_udp", False, None, None, "", "true: accept unsigned camera poses without a key (trusted network only)"),
+    ("insecure_udp", False, None, None, "", "true: accept unsigned poses (no key; trusted network only)"),
     ("max_pose_age_ms", 400.0, 1.0, 5000.0, "ms", "camera poses older than this are stale"),
     ("model", "ekf", None, None, "", "ekf | ekf_thesis | vision_only | imu_only"),
     ("log_dir", "logs", None, None, "", "event logs are written here, one file per start"),
@@ -81,9 +81,9 @@ SUPERVISOR = (
     ("motor_lag_s", 0.06, 0.0, 1.0, "s", "time constant of the wheels behind the ramp (motor + link)"),
     ("speed_limit", 1500.0, 10.0, 30000.0, "mm/s", "API velocities are clamped to this"),
     ("omega_limit", 10.0, 0.1, 30.0, "rad/s", "API yaw rates are clamped to this"),
-    ("max_clients", 16, 1, 1000, "", "API connections; at the cap the longest-idle one is closed for a new one"),
-    ("client_idle_s", 60.0, 1.0, 86400.0, "s", "an API client that sends nothing this long is closed (subscribers too)"),
-    ("imu_lost_s", 0.2, 0.01, 5.0, "s", "no IMU sample this long: the IMU is lost (robot held, poses imu_stale)"),
+    ("max_clients", 16, 1, 1000, "", "API connections; at the cap the longest-idle one is closed"),
+    ("client_idle_s", 60.0, 1.0, 86400.0, "s", "a client silent this long is closed (not subscribers)"),
+    ("imu_lost_s", 0.2, 0.01, 5.0, "s", "no IMU sample this long: IMU lost (robot held, imu_stale)"),
     ("health_s", 5.0, 0.5, 600.0, "s", "period of the health summary line on stdout (the journal)"),
     ("camera_warn_s", 1.0, 0.1, 60.0, "s", "warn when our camera pose has been silent this long"),
     ("imu_warn_hz", 100.0, 1.0, 2000.0, "Hz", "warn when the IMU rate over the last second falls below this"),
@@ -108,7 +108,9 @@ def check_config(cfg):
         if name not in SECTIONS:
             raise SettingsError("unknown section [%s]%s" % (name, _closest(name, SECTIONS)))
         if not isinstance(value, dict):
-            raise SettingsError("[%s] must be a section (a table of settings), not %r" % (name, value))
+            raise SettingsError(
+                "[%s] must be a section (a table of settings), not %r" % (name, value)
+            )
     filter_settings(cfg.get("filter"))
     thesis_settings(cfg.get("thesis"))
     return supervisor_settings(cfg.get("supervisor"))

@@ -7,7 +7,11 @@ status of the chassis board (both UART, pyserial), sends velocity commands to th
 (what the robot program asked for, lapsing after cmd_timeout_s), receives camera poses on UDP
 (bad, stale, unauthenticated, replayed and foreign datagrams rejected with counted reasons), runs
 the filter at IMU rate, logs every input and estimate (pi.eventlog), and serves robot programs
-through JSON lines on a local TCP port (see pi/client.py and the README's API table).
+through JSON lines on a local TCP port (pi/api.py holds the ops; see pi/client.py).
+
+Each loop turn serves the boards first, then at most UDP_PER_TURN datagrams, then at most
+REQUESTS_PER_TURN requests of each client, so no flood or burst delays the chassis commands.
+Health (pi/health.py): a warning line the moment an input degrades, a summary every health_s.
 """
 
 import argparse
@@ -20,45 +24,53 @@ import socket
 import sys
 import time
 
-from pi import models
+from pi import api, models
+from pi.api import ApiError
 from pi.ekf import yaw_from_quaternion
 from pi.eventlog import EventLog
+from pi.health import Health
 from pi.links import BoardPort, ClockMap
 from pi.runner import feed
-from pi.settings import SettingsError, load_toml, supervisor_settings
+from pi.settings import SettingsError, check_config, load_toml
 from portable import mecanum
 from protocol import datagram, schema
 from protocol.codec import as_dict
 
-LIFT_MODES = {"stop": schema.LIFT_STOP, "height": schema.LIFT_HEIGHT, "speed": schema.LIFT_SPEED,
-              "home": schema.LIFT_HOME}  # fmt: skip
-PRESETS = {"open": schema.SERVO_OPEN, "close": schema.SERVO_CLOSE}
+__all__ = ["ApiError", "Supervisor", "main"]
 
+UDP_PER_TURN = 256  # datagrams read per loop turn
+REQUESTS_PER_TURN = 8  # requests handled per client per loop turn
+CLIENT_BUFFER = 1 << 17  # bytes buffered per client before its socket is left unread
+ACCEPT_PER_TURN = 16
+UDP_RCVBUF = 1 << 20  # bytes: absorbs a burst of datagrams between two turns
+SELECT_S = 0.005  # s: the longest a loop turn waits for input
 
-class ApiError(ValueError):
-    """A request the API cannot honour; the message goes back to the client."""
+_IMU_T = schema.field_index(schema.IMU_SAMPLE, "t_us")
+_IMU_AX = schema.field_index(schema.IMU_SAMPLE, "ax")
+_IMU_AY = schema.field_index(schema.IMU_SAMPLE, "ay")
+_IMU_Q = schema.field_index(schema.IMU_SAMPLE, "qi")  # qi, qj, qk, qr follow in this order
+_F_CODE = schema.field_index(schema.FAULT, "code")
+_F_NODE = schema.field_index(schema.FAULT, "node")
+_F_DETAIL = schema.field_index(schema.FAULT, "detail")
+_CAM = {name: schema.field_index(schema.CAMERA_POSE, name) for name in
+        ("marker_id", "x", "y", "theta", "age_ms", "sigma_xy", "sigma_theta")}  # fmt: skip
 
 
 class _Client:
-    def __init__(self, sock):
+    def __init__(self, sock, now):
         self.sock = sock
         self.buf = b""
         self.sub_period = None
         self.sub_next = 0.0
+        self.last_rx = now
 
 
 def read_key(path):
-    """The shared HMAC key from a file (bytes, stripped); SettingsError naming the file."""
-    if not path:
-        return None
+    """The shared HMAC key (protocol.datagram.read_key); SettingsError naming the setting."""
     try:
-        with open(path, "rb") as f:
-            key = f.read().strip()
-    except OSError as e:
-        raise SettingsError("[supervisor] hmac_key_file %s: %s" % (path, e.strerror)) from None
-    if len(key) < 8:
-        raise SettingsError("[supervisor] hmac_key_file %s holds fewer than 8 bytes" % path)
-    return key
+        return datagram.read_key(path)
+    except datagram.KeyFileError as e:
+        raise SettingsError("[supervisor] hmac_key_file: %s" % e) from None
 
 
 class Supervisor:
@@ -69,12 +81,18 @@ class Supervisor:
         sockets=False binds no UDP or API socket (the lockstep simulator calls datagram() and
         handle() itself)."""
         self.clock = clock
-        self.s = supervisor_settings(cfg.get("supervisor"))
+        self.s = check_config(cfg)
         s = self.s
         section = "thesis" if s.model == "ekf_thesis" else "filter"
         self.filter = models.make(s.model, cfg.get(section))
         fs = models.settings_for(s.model, cfg.get(section))
-        self.validator = datagram.PoseValidator(read_key(s.hmac_key_file), s.max_pose_age_ms)
+        key = read_key(s.hmac_key_file)
+        if key is None and not s.insecure_udp:
+            raise SettingsError(
+                "[supervisor] no hmac_key_file: camera poses would be accepted from anyone on the "
+                "network; make a key (python -m pi.keygen FILE) or set insecure_udp = true"
+            )
+        self.validator = datagram.PoseValidator(key, s.max_pose_age_ms, clock=clock)
         ports = ports or {}
         self.chassis = ports.get("chassis") or BoardPort(
             "chassis", s.chassis_port, s.baud, reopen_s=s.reopen_s
@@ -93,13 +111,14 @@ class Supervisor:
         self.udp = self.api = None
         if sockets:
             self.udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.udp.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF)
             self.udp.bind((s.udp_bind, s.udp_port))
             self.udp.setblocking(False)
             self.sel.register(self.udp, selectors.EVENT_READ, "udp")
             self.api = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
             self.api.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             self.api.bind((s.api_host, s.api_port))
-            self.api.listen(8)
+            self.api.listen(64)
             self.api.setblocking(False)
             self.sel.register(self.api, selectors.EVENT_READ, "accept")
         self.clients = []
@@ -109,13 +128,18 @@ class Supervisor:
         self.expected = (0.0, 0.0, 0.0)  # the twist the wheels are expected to have now
         self.pose = None
         self.last_imu = None
+        self.last_cam = None  # arrival (s) of the newest accepted pose of our marker
         self.opponents = {}  # marker id -> (t, x, y, theta)
         self.status = {}  # latest status message per board, as dicts
         self.faults = []  # (t, node, code, detail)
-        self.counters = {"imu": 0, "poses": 0, "other_markers": 0, "api_errors": 0}
+        self.counters = {"imu": 0, "poses": 0, "other_markers": 0, "api_errors": 0,
+                         "api_internal": 0, "foreign_imu": 0, "faults": 0,
+                         "clients_evicted": 0, "clients_idle": 0}  # fmt: skip
         self._next_cmd = 0.0
         self._next_beat = 0.0
         self._running = True
+        self._foreign = {}  # port name -> True while its board speaks another protocol
+        self.health = Health(s, clock())
 
     # ---- the loop --------------------------------------------------------------------------
     def close(self):
@@ -138,7 +162,7 @@ class Supervisor:
         """Loop until stop() (SIGTERM/SIGINT) or duration seconds."""
         t_end = None if duration is None else self.clock() + duration
         while self._running and (t_end is None or self.clock() < t_end):
-            self.step(0.005)
+            self.step(SELECT_S)
 
     def _ports(self):
         """Keep select() watching each serial port's current file descriptor (ports reopen)."""
@@ -151,53 +175,77 @@ class Supervisor:
                 if k.data is port and k.fd != fd:
                     self.sel.unregister(k.fd)
 
-    def step(self, timeout):
-        """One select() round and the periodic work."""
+    def ports(self):
+        return (self.chassis, self.lift)
+
+    def step(self, timeout=SELECT_S):
+        """One select() round and the periodic work: boards, then camera, then clients."""
         now = self.clock()
-        for port in (self.chassis, self.lift):
+        for port in self.ports():
             port.ensure_open(now)
         self._ports()
-        for key, _mask in self.sel.select(timeout):
-            now = self.clock()
-            if key.data == "udp":
-                self._udp(now)
-            elif key.data == "accept":
-                self._accept()
-            elif isinstance(key.data, _Client):
-                self._client_read(key.data, now)
-            else:
-                self._board(key.data, now)
+        backlog = any(b"\n" in c.buf for c in self.clients)
+        events = self.sel.select(0 if backlog else timeout)
+        ready = {key.data for key, _mask in events if not isinstance(key.data, _Client)}
+        for port in self.ports():
+            if port in ready:
+                self._board(port, self.clock())
+        self._periodic(self.clock())
+        if "udp" in ready:
+            self._udp(self.clock())
+            for port in self.ports():  # a flood must not hold the IMU back
+                self._board(port, self.clock())
+        if "accept" in ready:
+            self._accept(self.clock())
+        readable = {key.data for key, _mask in events if isinstance(key.data, _Client)}
+        for c in list(self.clients):
+            if c in readable:
+                self._client_read(c, self.clock())
+            if c in self.clients and c.buf:
+                self._client_serve(c, self.clock())
         now = self.clock()
         self._periodic(now)
+        self._idle_clients(now)
 
     # ---- boards ----------------------------------------------------------------------------
     def _board(self, port, now):
         for msg_id, _seq, v in port.poll(now):
+            foreign = port.link.peer_fault() != 0
+            if foreign != self._foreign.get(port.name, False):
+                self._foreign[port.name] = foreign
+                print("supervisor: %s board %s" % (port.name, "REFUSED: " + port.link.mismatch_text()
+                      if foreign else "speaks our protocol again"), flush=True)  # fmt: skip
+            if foreign:  # nothing from a board of another protocol version is used
+                if msg_id == schema.IMU_SAMPLE:
+                    self.counters["foreign_imu"] += 1
+                continue
             if msg_id == schema.IMU_SAMPLE:
                 self._imu(v, now)
             elif msg_id == schema.FAULT:
-                self.faults.append((now, v[1], v[0], v[2]))
+                code, node, detail = v[_F_CODE], v[_F_NODE], v[_F_DETAIL]
+                self.faults.append((now, node, code, detail))
                 del self.faults[:-100]
-                print(
-                    "supervisor: fault %d from node %d (detail %d)" % (v[0], v[1], v[2]), flush=True
-                )
+                self.counters["faults"] += 1
+                print("supervisor: fault %d (%s) from node %d (%s), detail %d" % (
+                    code, api.FAULT_NAMES.get(code, "?"), node, api.NODE_NAMES.get(node, "?"),
+                    detail), flush=True)  # fmt: skip
             elif msg_id in (schema.CHASSIS_STATUS, schema.LIFT_STATUS, schema.IMU_STATUS):
                 self.status[schema.BY_ID[msg_id][0]] = as_dict(msg_id, v)
         if port.link.mismatches and not port.link.peer_ok:
             self.status[port.name + "_protocol"] = port.link.mismatch_text()
 
     def _imu(self, v, now):
-        t = self.clockmap.to_local(v[0], now)
-        yaw = yaw_from_quaternion(v[4], v[5], v[6], v[7])
+        t = self.clockmap.to_local(v[_IMU_T], now)
+        yaw = yaw_from_quaternion(*v[_IMU_Q : _IMU_Q + 4])
         self.counters["imu"] += 1
         self.last_imu = now
-        pose = feed(self.filter, "imu", (t, v[1], v[2], yaw), self.log)
+        pose = feed(self.filter, "imu", (t, v[_IMU_AX], v[_IMU_AY], yaw), self.log)
         if pose is not None:
             self.pose = pose
             self._publish(now)
 
     def _udp(self, now):
-        for _ in range(64):
+        for _ in range(UDP_PER_TURN):
             try:
                 data = self.udp.recv(2048)
             except OSError:  # nothing more to read (BlockingIOError) or the socket went away
@@ -206,32 +254,55 @@ class Supervisor:
 
     def datagram(self, data, now):
         """One camera datagram that arrived at now (s): validated, then fused if it is our robot's."""
-        values, _why = self.validator.check(data)
+        values, _why = self.validator.check(data, now)
         if values is None:
             return False
-        marker, x, y, theta, age_ms, sxy, sth, _seq = values
+        marker, x, y, theta, age_ms, sxy, sth = (values[_CAM[k]] for k in _CAM)
         if marker != self.s.marker_id:
             self.counters["other_markers"] += 1
             self.opponents[marker] = (now, x, y, theta)
             return False
         self.counters["poses"] += 1
+        self.last_cam = now
         feed(self.filter, "cam", (now, x, y, theta, age_ms / 1000.0, sxy, sth), self.log)
         return True
 
     def pump(self, now):
         """Without select(): read both boards and do the periodic work (the lockstep simulator)."""
-        for port in (self.chassis, self.lift):
+        for port in self.ports():
             self._board(port, now)
         self._periodic(now)
 
+    def imu_age(self, now):
+        """s since the newest IMU sample, None before the first."""
+        return None if self.last_imu is None else now - self.last_imu
+
+    def camera_age(self, now):
+        """s since the newest accepted camera pose of our marker, None before the first."""
+        return None if self.last_cam is None else now - self.last_cam
+
     def _imu_lost(self, now):
-        return self.last_imu is None or now - self.last_imu > 0.2
+        return self.last_imu is None or now - self.last_imu > self.s.imu_lost_s
+
+    def usable(self, port):
+        """None if commands can go to port's board, else why not (words)."""
+        if not port.up:
+            return "%s link is down (%s): nothing sent" % (port.name, port.path)
+        if port.link.peer_fault():
+            return "%s board refused: %s; nothing sent" % (port.name, port.link.mismatch_text())
+        return None
+
+    def require(self, port):
+        """ApiError unless commands can go to port's board."""
+        why = self.usable(port)
+        if why is not None:
+            raise ApiError(why)
 
     def _periodic(self, now):
         s = self.s
         if now >= self._next_beat:
             self._next_beat = now + 1.0 / s.heartbeat_hz
-            for port in (self.chassis, self.lift):
+            for port in self.ports():
                 if port.up:
                     port.link.heartbeat(int(now * 1000), 1 if self.pose is not None else 0)
         if now >= self._next_cmd:
@@ -240,7 +311,7 @@ class Supervisor:
             vx, vy, wz = self._body_target(now)
             if s.stop_on_imu_loss and self._imu_lost(now) and s.model != "vision_only":
                 vx = vy = wz = 0.0
-            if self.chassis.up:
+            if self.usable(self.chassis) is None:
                 self.chassis.link.send(schema.CHASSIS_CMD, (vx, vy, wz))
             # The chassis ramps what it is sent and its wheels follow with a lag: mirror both for the
             # filter's commanded-twist prior.
@@ -255,10 +326,11 @@ class Supervisor:
                 self.expected = (0.0, 0.0, 0.0)  # settled: standstill can be declared
             if self.chassis.up:
                 feed(self.filter, "cmd", (now,) + tuple(self.expected), self.log)
-        for c in self.clients:
+        for c in list(self.clients):
             if c.sub_period is not None and now >= c.sub_next:
                 c.sub_next = now + c.sub_period
-                self._send(c, self._pose_reply())
+                self._send(c, self.pose_reply(now))
+        self.health.tick(self, now)
 
     def _body_target(self, now):
         frame, vx, vy, wz = self.target
@@ -270,15 +342,33 @@ class Supervisor:
         return vx, vy, wz
 
     # ---- API -------------------------------------------------------------------------------
-    def _accept(self):
-        try:
-            sock, _addr = self.api.accept()
-        except OSError:
-            return
-        sock.setblocking(False)
-        c = _Client(sock)
-        self.clients.append(c)
-        self.sel.register(sock, selectors.EVENT_READ, c)
+    def _accept(self, now):
+        for _ in range(ACCEPT_PER_TURN):
+            try:
+                sock, _addr = self.api.accept()
+            except OSError:
+                return
+            if len(self.clients) >= self.s.max_clients:
+                # Make room: close the longest-idle client, non-subscribers first.
+                victim = min(self.clients, key=lambda c: (c.sub_period is not None, c.last_rx))
+                self._send(victim, {"ok": False, "error": "closed: %d clients is the cap and this "
+                                    "one was the longest idle" % self.s.max_clients})  # fmt: skip
+                self._drop(victim)
+                self.counters["clients_evicted"] += 1
+            sock.setblocking(False)
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            c = _Client(sock, now)
+            self.clients.append(c)
+            self.sel.register(sock, selectors.EVENT_READ, c)
+
+    def _idle_clients(self, now):
+        for c in list(self.clients):
+            if c.sub_period is None and now - c.last_rx > self.s.client_idle_s:
+                self._send(
+                    c, {"ok": False, "error": "closed: idle for %g s" % self.s.client_idle_s}
+                )
+                self._drop(c)
+                self.counters["clients_idle"] += 1
 
     def _drop(self, c):
         try:
@@ -290,152 +380,121 @@ class Supervisor:
             self.clients.remove(c)
 
     def _send(self, c, obj):
+        if c not in self.clients:
+            return
         try:
             c.sock.sendall((json.dumps(obj) + "\n").encode())
         except (BlockingIOError, OSError):
             self._drop(c)
 
     def _client_read(self, c, now):
+        if len(c.buf) >= CLIENT_BUFFER:
+            return  # serve what is buffered first; TCP holds the rest back
         try:
             data = c.sock.recv(65536)
-        except (BlockingIOError, OSError):
+        except BlockingIOError:
+            return
+        except OSError:
             data = b""
         if not data:
             self._drop(c)
             return
         c.buf += data
-        if len(c.buf) > 1 << 20:
+        c.last_rx = now
+        if len(c.buf) > api.MAX_LINE and b"\n" not in c.buf:
+            self._send(c, {"ok": False, "error": "request longer than %d bytes" % api.MAX_LINE})
             self._drop(c)  # a client that never sends a newline
-            return
-        while b"\n" in c.buf:
-            line, c.buf = c.buf.split(b"\n", 1)
+
+    def _client_serve(self, c, now):
+        """Answer at most REQUESTS_PER_TURN complete lines of c's buffer."""
+        for _ in range(REQUESTS_PER_TURN):
+            i = c.buf.find(b"\n")
+            if i < 0:
+                return
+            line, c.buf = c.buf[:i], c.buf[i + 1 :]
             if not line.strip():
                 continue
-            try:
-                req = json.loads(line)
-                if not isinstance(req, dict):
-                    raise ApiError("a request is one JSON object per line")
-                reply = self.handle(req, now, c)
-            except (ValueError, ApiError) as e:
+            reply = api.answer(self, line, now, c)
+            if not reply.get("ok"):
                 self.counters["api_errors"] += 1
-                reply = {"ok": False, "error": str(e)}
+                if reply["error"].startswith("internal error"):
+                    self.counters["api_internal"] += 1
             self._send(c, reply)
-
-    def _num(self, req, key, default=None):
-        v = req.get(key, default)
-        if v is None:
-            raise ApiError("missing %r" % key)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ApiError("%r must be a finite number" % key)
-        return float(v)
+            if c not in self.clients:
+                return
 
     def handle(self, req, now, client=None):
         """One API request (dict) -> reply (dict). Raises ApiError for a bad one."""
-        op = req.get("op")
-        s = self.s
-        if op == "velocity":
-            frame = req.get("frame", "body")
-            if frame not in ("body", "table"):
-                raise ApiError("frame must be 'body' or 'table'")
-            vx, vy, wz = (
-                self._num(req, "vx", 0.0),
-                self._num(req, "vy", 0.0),
-                self._num(req, "wz", 0.0),
-            )
-            k = min(1.0, s.speed_limit / max(math.hypot(vx, vy), 1e-9))
-            wz = max(-s.omega_limit, min(s.omega_limit, wz))
-            self.target = (frame, vx * k, vy * k, wz)
-            self.target_t = now
-            return {"ok": True, "expires_s": s.cmd_timeout_s}
-        if op == "stop":
-            self.target = ("body", 0.0, 0.0, 0.0)
-            self.target_t = now
-            return {"ok": True}
-        if op == "estop":
-            self.target = ("body", 0.0, 0.0, 0.0)
-            self.target_t = now
-            self.chassis.link.send(schema.ESTOP, (1,))
-            return {"ok": True, "note": "latched on the board until a zero velocity is sent"}
-        if op == "lift":
-            mode = LIFT_MODES.get(req.get("mode"))
-            if mode is None:
-                raise ApiError("mode must be one of %s" % ", ".join(sorted(LIFT_MODES)))
-            value = self._num(req, "value", 0.0)
-            if abs(value) > 3000:
-                raise ApiError("value must be within +-3000 (mm or mm/s)")
-            self.lift.link.send(schema.LIFT_CMD, (mode, value))
-            return {"ok": True}
-        if op == "gripper":
-            if "preset" in req:
-                preset = PRESETS.get(req["preset"])
-                if preset is None:
-                    raise ApiError("preset must be 'open' or 'close'")
-                self.lift.link.send(schema.SERVO_CMD, (preset, 0.0, 0.0))
-            else:
-                left, right = self._num(req, "left"), self._num(req, "right")
-                if not (-360 <= left <= 360 and -360 <= right <= 360):
-                    raise ApiError("angles must be within +-360 deg")
-                self.lift.link.send(schema.SERVO_CMD, (schema.SERVO_ANGLES, left, right))
-            return {"ok": True}
-        if op == "pose":
-            return self._pose_reply()
-        if op == "subscribe":
-            hz = self._num(req, "hz", 50.0)
-            if not 0.1 <= hz <= 1000:
-                raise ApiError("hz must be within 0.1 to 1000")
-            if client is not None:
-                client.sub_period = 1.0 / hz
-                client.sub_next = now
-            return {"ok": True, "subscribed_hz": hz}
-        if op == "status":
-            return self._status(now)
-        raise ApiError(
-            "unknown op %r (velocity, stop, estop, lift, gripper, pose, subscribe, status)" % op
-        )
+        return api.handle(self, req, now, client)
 
-    def _pose_reply(self):
+    def pose_reply(self, now):
+        """The pose reply: the estimate, its flags, and how old its inputs are."""
+        imu_age, cam_age = self.imu_age(now), self.camera_age(now)
+        stale = self._imu_lost(now)
+        ages = {"imu_stale": stale, "imu_age_s": imu_age, "camera_age_s": cam_age,
+                "camera_stale": cam_age is None or cam_age > self.s.camera_warn_s}  # fmt: skip
         if self.pose is None:
             return {
                 "ok": True,
                 "pose": None,
                 "note": "no estimate yet (waiting for IMU and camera)",
+                **ages,
             }
         t, x, y, th, cov, flags = self.pose
         cov = [[float(v) for v in row] for row in cov]
-        return {
-            "ok": True,
-            "pose": {"t": t, "x_mm": x, "y_mm": y, "theta_rad": th, "cov": cov, "flags": flags},
-        }
+        flags = dict(flags)
+        if stale:  # the filter is not running: say so whatever its last flags were
+            flags["imu_blackout"] = True
+            flags["degraded"] = True
+        pose = {"t": t, "x_mm": x, "y_mm": y, "theta_rad": th, "cov": cov, "flags": flags,
+                "age_s": now - t}  # fmt: skip
+        pose.update(ages)
+        return {"ok": True, "pose": pose, **ages}
 
     def _publish(self, now):
-        for c in self.clients:
+        for c in list(self.clients):
             if c.sub_period is not None and now >= c.sub_next:
                 c.sub_next = now + c.sub_period
-                self._send(c, self._pose_reply())
+                self._send(c, self.pose_reply(now))
 
-    def _status(self, now):
+    def status_reply(self, now):
         f = self.filter
+        h = self.health
         return {
             "ok": True,
             "links": {p.name: {"up": p.up, "opens": p.opens, "losses": p.losses,
-                               "peer_ok": p.link.peer_ok, "bad_frames": p.link.decoder.bad_frames(),
-                               "lost_frames": p.link.decoder.lost} for p in (self.chassis, self.lift)},
+                               "peer_ok": p.link.peer_ok, "foreign": p.link.peer_fault() != 0,
+                               "bad_frames": p.link.decoder.bad_frames(),
+                               "lost_frames": p.link.decoder.lost} for p in self.ports()},
             "camera": {"accepted": self.validator.accepted, "rejected": dict(self.validator.rejected),
-                       "other_markers": self.counters["other_markers"]},
+                       "other_markers": self.counters["other_markers"],
+                       "age_s": self.camera_age(now), "rate_hz": h.camera_hz,
+                       "authenticated": self.validator.key is not None},
             "filter": {"model": self.s.model, "gated": getattr(f, "rejected", 0),
                        "reinits": getattr(f, "reinits", 0), "too_old": getattr(f, "too_old", 0),
                        "bad_input": getattr(f, "bad_input", 0)},
             "imu_samples": self.counters["imu"],
-            "boards": self.status,
+            "boards": {k: api.names(k, v) if isinstance(v, dict) else v
+                       for k, v in self.status.items()},
             "faults": self.faults[-10:],
+            "fault_log": [{"t": t, "node": n, "node_name": api.NODE_NAMES.get(n, "unknown"),
+                           "code": c, "name": api.FAULT_NAMES.get(c, "unknown"), "detail": d}
+                          for t, n, c, d in self.faults[-10:]],
             "opponents": {str(k): v for k, v in self.opponents.items()},
             "log": self.log_path,
+            "health": {"ok": not h.active, "warnings": dict(h.active), "imu_hz": h.imu_hz,
+                       "imu_age_s": self.imu_age(now), "imu_stale": self._imu_lost(now),
+                       "camera_age_s": self.camera_age(now)},
+            "counters": dict(self.counters),
+            "clients": len(self.clients),
         }  # fmt: skip
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        prog="python -m pi.supervisor",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     ap.add_argument("--config", required=True, help="TOML file ([supervisor], [filter], [thesis])")
     ap.add_argument("--duration", type=float, help="stop after this many seconds (tests, demos)")
@@ -450,8 +509,9 @@ def main(argv=None):
         return 2
     signal.signal(signal.SIGTERM, sup.stop)
     signal.signal(signal.SIGINT, sup.stop)
-    print("supervisor: running; API on %s:%d, camera on UDP %d, log %s" % (
-        sup.s.api_host, sup.s.api_port, sup.s.udp_port, sup.log_path), flush=True)  # fmt: skip
+    print("supervisor: running; API on %s:%d, camera on UDP %s:%d (%s), log %s" % (
+        sup.s.api_host, sup.api.getsockname()[1], sup.s.udp_bind, sup.udp.getsockname()[1],
+        "HMAC key" if sup.validator.key else "UNSIGNED, insecure_udp", sup.log_path), flush=True)  # fmt: skip
     try:
         sup.run(args.duration)
     finally:

@@ -47,7 +47,13 @@ def supervisor_config(sc, log_dir):
     }
     filt.update(sc["filter"])
     return {
-        "supervisor": {"marker_id": rb["marker_id"], "log_dir": log_dir, "log_flush_s": 5.0},
+        # The simulated network is inside this process: unsigned poses (insecure_udp) are fine.
+        "supervisor": {
+            "marker_id": rb["marker_id"],
+            "log_dir": log_dir,
+            "log_flush_s": 5.0,
+            "insecure_udp": True,
+        },  # fmt: skip
         "filter": filt,
     }
 

@@ -19,6 +19,7 @@ import time
 
 import numpy as np
 
+from pi.keygen import keygen
 from sim.scenario import command_at, duration
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -209,6 +210,8 @@ def run(sc, out_dir, progress=print):
         info = json.loads(world.stdout.readline())
         udp_port, api_port = _free_port(), _free_port()
         cfg_path = os.path.join(out_dir, "supervisor.toml")
+        key_path = os.path.join(out_dir, "camera.key")  # both ends sign like on the robot
+        keygen(key_path, force=True)
         cam, net, rb = sc["camera"], sc["network"], sc["robot"]
         filt = {
             "imu_x": float(rb["imu_mm"][0]),
@@ -219,7 +222,7 @@ def run(sc, out_dir, progress=print):
         with open(cfg_path, "w") as f:
             f.write(
                 '[supervisor]\nchassis_port = "%s"\nlift_port = "%s"\nudp_port = %d\napi_port = %d\n'
-                'marker_id = %d\nlog_dir = "%s"\nreopen_s = 0.2\n\n[filter]\n'
+                'marker_id = %d\nlog_dir = "%s"\nreopen_s = 0.2\nhmac_key_file = "%s"\n\n[filter]\n'
                 % (
                     info["chassis"],
                     info["lift_imu"],
@@ -227,10 +230,11 @@ def run(sc, out_dir, progress=print):
                     api_port,
                     rb["marker_id"],
                     os.path.join(out_dir, "logs"),
+                    key_path,
                 )
             )
-            for k, v in filt.items():
-                f.write("%s = %r\n" % (k, float(v)))
+            for k, v in filt.items():  # integer settings stay integers
+                f.write("%s = %r\n" % (k, v if isinstance(v, int) else float(v)))
         sup = subprocess.Popen(
             [
                 sys.executable,
@@ -267,6 +271,8 @@ def run(sc, out_dir, progress=print):
                 "%d:%r" % (rb["marker_id"], float(rb["marker_height_mm"])),
                 "--send",
                 "127.0.0.1:%d" % relay.port,
+                "--key-file",
+                key_path,
                 "--duration",
                 str(total + warm + 1.0),
                 "--report-s",

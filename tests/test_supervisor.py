@@ -128,7 +128,7 @@ def test_lost_imu_holds_the_robot_and_a_missing_port_is_reopened(tmp_path):
     link_path = tmp_path / "ttyLIFT"
     cfg = {"supervisor": {"chassis_port": chassis.pty.path, "lift_port": str(link_path),
                           "udp_port": 0, "api_port": 0, "log_dir": str(tmp_path / "logs"),
-                          "reopen_s": 0.1}}  # fmt: skip
+                          "reopen_s": 0.1, "insecure_udp": True}}  # fmt: skip
     sup = Supervisor(cfg)
     th = threading.Thread(target=sup.run, args=(20.0,), daemon=True)
     th.start()

@@ -1,0 +1,205 @@
+"""The robot-program API: JSON lines, one function per op with its own validation, one table (host).
+
+A request is one JSON object per line with an "op"; the reply is one JSON object per line with
+"ok". Error rules: a request that is not valid JSON, nests deeper than MAX_BRACKETS, holds an
+integer of more than MAX_DIGITS digits, is longer than MAX_LINE bytes, names an unknown op or
+carries a bad value is answered {"ok": false, "error": "..."}; any other exception inside an op is
+answered {"ok": false, "error": "internal error ..."} and logged. Nothing a client sends ends the
+loop. Commands for a board whose link is down, or that speaks another protocol version, answer an
+error and send nothing.
+"""
+
+import json
+import math
+
+from protocol import schema
+
+MAX_LINE = 65536  # bytes in one request line
+MAX_BRACKETS = 32  # [ and { in one request (requests are flat objects)
+MAX_DIGITS = 20  # digits of one JSON integer
+
+LIFT_MODES = {"stop": schema.LIFT_STOP, "height": schema.LIFT_HEIGHT, "speed": schema.LIFT_SPEED,
+              "home": schema.LIFT_HOME}  # fmt: skip
+PRESETS = {"open": schema.SERVO_OPEN, "close": schema.SERVO_CLOSE}
+LIFT_VALUE_MAX = 3000.0  # mm or mm/s
+SERVO_MAX_DEG = 360.0
+SUBSCRIBE_HZ = (0.1, 1000.0)
+
+# Human words for the raw codes in status replies.
+CHASSIS_STATES = {schema.CHASSIS_IDLE: "idle", schema.CHASSIS_DRIVING: "driving",
+                  schema.CHASSIS_TIMEOUT: "link timeout (stopping)", schema.CHASSIS_ESTOP: "e-stop",
+                  schema.CHASSIS_NO_PEER: "waiting for the Pi (commands refused)"}  # fmt: skip
+LIFT_MODE_NAMES = {v: k for k, v in LIFT_MODES.items()}
+NODE_NAMES = {schema.NODE_PI: "pi", schema.NODE_CHASSIS: "chassis",
+              schema.NODE_LIFT_IMU: "lift_imu", schema.NODE_VISION: "vision"}  # fmt: skip
+FAULT_NAMES = {schema.F_FINGERPRINT: "protocol fingerprint mismatch",
+               schema.F_LINK_TIMEOUT: "link timeout", schema.F_BAD_COMMAND: "bad command",
+               schema.F_ESTOP: "e-stop", schema.F_IMU_RESET: "IMU reset",
+               schema.F_IMU_SEQ_GAP: "IMU sequence gap", schema.F_LIFT_STALL: "lift stalled",
+               schema.F_LIFT_LIMIT: "lift at a limit", schema.F_QUEUE_DROP: "queue full, dropped",
+               schema.F_NOT_HOMED: "lift not homed"}  # fmt: skip
+
+
+class ApiError(ValueError):
+    """A request the API cannot honour; the message goes back to the client."""
+
+
+def _int(text):
+    if len(text.lstrip("-")) > MAX_DIGITS:
+        raise ApiError("a number has more than %d digits" % MAX_DIGITS)
+    return int(text)
+
+
+def _constant(name):
+    raise ApiError("%s: numbers must be finite" % name)
+
+
+def parse(line):
+    """The request dict of one line (bytes); ApiError for anything else."""
+    if len(line) > MAX_LINE:
+        raise ApiError("request longer than %d bytes" % MAX_LINE)
+    if line.count(b"[") + line.count(b"{") > MAX_BRACKETS:
+        raise ApiError("request nests deeper than %d brackets" % MAX_BRACKETS)
+    try:
+        req = json.loads(line, parse_int=_int, parse_constant=_constant)
+    except ValueError as e:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+        if isinstance(e, ApiError):
+            raise
+        raise ApiError("not JSON: %s" % e) from None
+    if not isinstance(req, dict):
+        raise ApiError("a request is one JSON object per line")
+    return req
+
+
+def number(req, key, default=None):
+    """req[key] as a finite float; ApiError naming the key."""
+    v = req.get(key, default)
+    if v is None:
+        raise ApiError("missing %r" % key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ApiError("%r must be a finite number" % key)
+    try:
+        v = float(v)
+    except OverflowError:
+        raise ApiError("%r must be a finite number" % key) from None
+    if not math.isfinite(v):
+        raise ApiError("%r must be a finite number" % key)
+    return v
+
+
+def choice(req, key, table):
+    """table[req[key]] for a string key of table; ApiError listing the choices."""
+    v = req.get(key)
+    if not isinstance(v, str) or v not in table:
+        raise ApiError("%s must be one of %s" % (key, ", ".join(sorted(table))))
+    return table[v]
+
+
+def _velocity(sup, req, now, client):
+    s = sup.s
+    frame = req.get("frame", "body")
+    if frame not in ("body", "table"):
+        raise ApiError("frame must be 'body' or 'table'")
+    vx, vy, wz = number(req, "vx", 0.0), number(req, "vy", 0.0), number(req, "wz", 0.0)
+    sup.require(sup.chassis)
+    k = min(1.0, s.speed_limit / max(math.hypot(vx, vy), 1e-9))
+    wz = max(-s.omega_limit, min(s.omega_limit, wz))
+    sup.target = (frame, vx * k, vy * k, wz)
+    sup.target_t = now
+    return {"ok": True, "expires_s": s.cmd_timeout_s}
+
+
+def _stop(sup, req, now, client):
+    """Always honoured: the target is zero whatever the links (a board without a link stops)."""
+    sup.target = ("body", 0.0, 0.0, 0.0)
+    sup.target_t = now
+    return {"ok": True}
+
+
+def _estop(sup, req, now, client):
+    _stop(sup, req, now, client)
+    sup.require(sup.chassis)
+    sup.chassis.link.send(schema.ESTOP, (1,))
+    return {"ok": True, "note": "latched on the board until a zero velocity is sent"}
+
+
+def _lift(sup, req, now, client):
+    mode = choice(req, "mode", LIFT_MODES)
+    value = number(req, "value", 0.0)
+    if abs(value) > LIFT_VALUE_MAX:
+        raise ApiError("value must be within +-%g (mm or mm/s)" % LIFT_VALUE_MAX)
+    sup.require(sup.lift)
+    sup.lift.link.send(schema.LIFT_CMD, (mode, value))
+    return {"ok": True}
+
+
+def _gripper(sup, req, now, client):
+    if "preset" in req:
+        values = (choice(req, "preset", PRESETS), 0.0, 0.0)
+    else:
+        left, right = number(req, "left"), number(req, "right")
+        if not (abs(left) <= SERVO_MAX_DEG and abs(right) <= SERVO_MAX_DEG):
+            raise ApiError("angles must be within +-%g deg" % SERVO_MAX_DEG)
+        values = (schema.SERVO_ANGLES, left, right)
+    sup.require(sup.lift)
+    sup.lift.link.send(schema.SERVO_CMD, values)
+    return {"ok": True}
+
+
+def _pose(sup, req, now, client):
+    return sup.pose_reply(now)
+
+
+def _subscribe(sup, req, now, client):
+    hz = number(req, "hz", 50.0)
+    if not SUBSCRIBE_HZ[0] <= hz <= SUBSCRIBE_HZ[1]:
+        raise ApiError("hz must be within %g to %g" % SUBSCRIBE_HZ)
+    if client is not None:
+        client.sub_period = 1.0 / hz
+        client.sub_next = now
+    return {"ok": True, "subscribed_hz": hz}
+
+
+def _status(sup, req, now, client):
+    return sup.status_reply(now)
+
+
+OPS = {"velocity": _velocity, "stop": _stop, "estop": _estop, "lift": _lift, "gripper": _gripper,
+       "pose": _pose, "subscribe": _subscribe, "status": _status}  # fmt: skip
+
+
+def handle(sup, req, now, client=None):
+    """One request (dict) -> reply (dict); raises ApiError for a bad one."""
+    op = req.get("op")
+    fn = OPS.get(op) if isinstance(op, str) else None
+    if fn is None:
+        raise ApiError("unknown op %r (%s)" % (op, ", ".join(OPS)))
+    return fn(sup, req, now, client)
+
+
+def answer(sup, line, now, client=None):
+    """The reply to one request line (bytes), whatever it holds; never raises."""
+    try:
+        return handle(sup, parse(line), now, client)
+    except ApiError as e:
+        return {"ok": False, "error": str(e)}
+    except Exception as e:  # noqa: BLE001 - a request must never end the loop
+        print("supervisor: internal error on a request: %s: %s" % (type(e).__name__, e), flush=True)
+        return {"ok": False, "error": "internal error: %s" % type(e).__name__}
+
+
+def names(msg_name, d):
+    """A board status dict with words beside its codes (state_name, mode_name, fault_names)."""
+    out = dict(d)
+    if "state" in d and msg_name == "chassis_status":
+        out["state_name"] = CHASSIS_STATES.get(d["state"], "unknown")
+    if "mode" in d and msg_name == "lift_status":
+        out["mode_name"] = LIFT_MODE_NAMES.get(d["mode"], "unknown")
+    if "faults" in d:
+        out["fault_names"] = fault_names(d["faults"])
+    return out
+
+
+def fault_names(mask):
+    """Names of the F_* bits set in mask."""
+    return [FAULT_NAMES.get(code, "fault %d" % code) for code in range(16) if mask & (1 << code)]
