@@ -81,6 +81,7 @@ class Log:
         self.inputs = []
         self.estimates = []
         self.problems = []  # (line number, reason)
+        self.cut = False  # the last line has no newline: the writer was stopped mid-row
 
 
 def read_log(path):
@@ -88,6 +89,8 @@ def read_log(path):
     log = Log()
     with open(path, encoding="ascii", errors="replace") as f:
         for n, line in enumerate(f, 1):
+            if not line.endswith("\n"):
+                log.cut = True
             line = line.strip()
             if not line:
                 continue
@@ -106,12 +109,12 @@ def read_log(path):
             kind = parts[1] if len(parts) > 1 else ""
             width = INPUT_WIDTH.get(kind)
             if width is None:
-                log.problems.append((n, "unknown event %r" % kind[:20]))
+                why = "unknown event %r" % kind[:20]
+                log.problems.append((n, why + (" (the log was cut here)" if log.cut else "")))
                 continue
             if len(parts) != 2 + width:
-                log.problems.append(
-                    (n, "%s row has %d values, expected %d" % (kind, len(parts) - 2, width))
-                )
+                why = "%s row has %d values, expected %d" % (kind, len(parts) - 2, width)
+                log.problems.append((n, why + (" (the log was cut here)" if log.cut else "")))
                 continue
             try:
                 vals = [float(p) for p in [parts[0]] + parts[2:]]

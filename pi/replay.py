@@ -27,6 +27,14 @@ def replay(log, model=None, overrides=None):
     return run(models.make(name, overrides), log.inputs)
 
 
+def complete_steps(log, est):
+    """Estimates of est that the log holds whole: one fewer when its last row is an IMU row whose
+    estimate row was never written (a log cut by kill -9 or a power cut)."""
+    if len(est) == len(log.estimates) + 1 and log.inputs and log.inputs[-1][1] == "imu":
+        return len(est) - 1
+    return len(est)
+
+
 def compare(logged, new):
     """Largest absolute difference (x, y in mm, theta in rad) between two estimate arrays."""
     logged = np.asarray(logged).reshape(-1, 4)
@@ -65,8 +73,12 @@ def main(argv=None):
     except ValueError as e:
         print("replay: %s" % e, file=sys.stderr)
         return 2
-    diff = compare(log.estimates, est)
     same = (args.model in (None, log.model)) and overrides is None
+    if same and complete_steps(log, est) < len(est):
+        est = est[: complete_steps(log, est)]
+        print("replay: the log ends inside a step (its last IMU row has no estimate row: the "
+              "supervisor was killed or lost power); replayed to its last complete step")  # fmt: skip
+    diff = compare(log.estimates, est)
     print("replay: %d inputs, %d estimates, model %s; largest difference from the log: %g" % (
         len(log.inputs), len(est), args.model or log.model, diff))  # fmt: skip
     if args.out:

@@ -133,7 +133,7 @@ class Supervisor:
         self.status = {}  # latest status message per board, as dicts
         self.faults = []  # (t, node, code, detail)
         self.counters = {"imu": 0, "poses": 0, "other_markers": 0, "api_errors": 0,
-                         "api_internal": 0, "foreign_imu": 0, "faults": 0,
+                         "api_internal": 0, "foreign_imu": 0, "unverified_imu": 0, "faults": 0,
                          "clients_evicted": 0, "clients_idle": 0}  # fmt: skip
         self._next_cmd = 0.0
         self._next_beat = 0.0
@@ -164,16 +164,25 @@ class Supervisor:
         while self._running and (t_end is None or self.clock() < t_end):
             self.step(SELECT_S)
 
+    def _register(self, fileobj, fd, data):
+        """Watch fd for data, first forgetting whatever stale entry held that number (a port
+        closed in this turn frees its number for the next socket)."""
+        key = self.sel.get_map().get(fd)
+        if key is not None:
+            if key.data is data:
+                return
+            self.sel.unregister(key.fd)
+        self.sel.register(fileobj, selectors.EVENT_READ, data)
+
     def _ports(self):
         """Keep select() watching each serial port's current file descriptor (ports reopen)."""
-        for port in (self.chassis, self.lift):
+        for port in self.ports():
             fd = port.fileno()
-            key = self.sel.get_map().get(fd) if fd is not None else None
-            if fd is not None and key is None:
-                self.sel.register(fd, selectors.EVENT_READ, port)
             for k in list(self.sel.get_map().values()):
                 if k.data is port and k.fd != fd:
                     self.sel.unregister(k.fd)
+            if fd is not None:
+                self._register(fd, fd, port)
 
     def ports(self):
         return (self.chassis, self.lift)
@@ -215,9 +224,9 @@ class Supervisor:
                 self._foreign[port.name] = foreign
                 print("supervisor: %s board %s" % (port.name, "REFUSED: " + port.link.mismatch_text()
                       if foreign else "speaks our protocol again"), flush=True)  # fmt: skip
-            if foreign:  # nothing from a board of another protocol version is used
+            if not port.link.peer_ok:  # nothing is used before a heartbeat with our fingerprint
                 if msg_id == schema.IMU_SAMPLE:
-                    self.counters["foreign_imu"] += 1
+                    self.counters["foreign_imu" if foreign else "unverified_imu"] += 1
                 continue
             if msg_id == schema.IMU_SAMPLE:
                 self._imu(v, now)
@@ -359,7 +368,7 @@ class Supervisor:
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             c = _Client(sock, now)
             self.clients.append(c)
-            self.sel.register(sock, selectors.EVENT_READ, c)
+            self._register(sock, sock.fileno(), c)
 
     def _idle_clients(self, now):
         for c in list(self.clients):

@@ -1,0 +1,651 @@
+"""The fault campaign: attacks and mistakes against the real supervisor, one table row each (host).
+
+    python -m tools.faults [--only NAME] [--timed]
+
+The supervisor runs for real (pi.supervisor.Supervisor, in a thread or as `python -m pi.supervisor`)
+with its boards faked on pseudo-terminals (IMU at 400 Hz, heartbeats), camera poses on a real UDP
+socket and robot programs on real TCP. Each case prints: name, expected, observed, PASS/FAIL.
+The deterministic cases are also tests (tests/test_faults.py); --timed adds the flood, burst and
+latency figures of bench.supervisor_bench (loaded-machine numbers, not pass/fail tests).
+"""
+
+import argparse
+import json
+import math
+import os
+import resource
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+from pi.client import Client
+from pi.supervisor import Supervisor
+from protocol import datagram, schema
+from protocol.link import Link
+from sim.transports import PtyPair
+
+KEY = b"fault-campaign-key-0123456789"
+MARKER = 3
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+class FakeBoard:
+    """The board end of a pty: a Link that sends what it is told and records what arrives."""
+
+    def __init__(self, node, fingerprint=schema.FINGERPRINT):
+        self.pty = PtyPair()
+        self.link = Link(self.pty.uart.write, node, fingerprint)
+        self.got = []  # (arrival s, msg_id, values)
+
+    def pump(self):
+        try:
+            data = self.pty.uart.read()
+        except OSError:
+            return
+        if data:
+            now = time.monotonic()
+            self.got += [(now, m, v) for m, _s, v in self.link.receive(data)]
+
+    def of(self, msg_id):
+        return [(t, v) for t, m, v in self.got if m == msg_id]
+
+
+class Boards:
+    """Both fake boards on ptys: heartbeats at 10 Hz, IMU samples at imu_hz while imu_on is set,
+    both lines read (what the supervisor sends is in .chassis.got / .lift.got)."""
+
+    def __init__(self, lift_fingerprint=schema.FINGERPRINT, imu_hz=400.0):
+        self.chassis = FakeBoard(schema.NODE_CHASSIS)
+        self.lift = FakeBoard(schema.NODE_LIFT_IMU, lift_fingerprint)
+        self.imu_on = threading.Event()
+        self.imu_hz = imu_hz
+        self.imu_sent = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+        self._thread.start()
+
+    def _loop(self):
+        q = (0.0, 0.0, math.sin(0.15), math.cos(0.15))
+        k = 0
+        period = 1.0 / self.imu_hz
+        t_next = time.monotonic()
+        try:
+            while not self._stop.is_set():
+                if k % max(1, int(self.imu_hz / 10)) == 0:
+                    self.chassis.link.heartbeat(k, 1)
+                    self.lift.link.heartbeat(k, 1)
+                if self.imu_on.is_set():
+                    t_us = int(time.monotonic() * 1e6) & 0xFFFFFFFF
+                    self.lift.link.send(schema.IMU_SAMPLE, (t_us, 0.0, 0.0, 0.0) + q + (3, 0))
+                    self.imu_sent += 1
+                self.chassis.pump()
+                self.lift.pump()
+                k += 1
+                t_next += period
+                time.sleep(max(0.0, t_next - time.monotonic()))
+        except OSError:
+            pass  # the lines were closed
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(2)
+        self.chassis.pty.close()
+        self.lift.pty.close()
+
+
+def free_port(kind=socket.SOCK_STREAM):
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def config_file(tmp, boards, extra=""):
+    """A TOML file for `python -m pi.supervisor` on boards, keyed; returns (path, udp, api port)."""
+    keyf = os.path.join(tmp, "key")
+    with open(keyf, "wb") as f:
+        f.write(KEY + b"\n")
+    udp, api = free_port(socket.SOCK_DGRAM), free_port()
+    path = os.path.join(tmp, "supervisor.toml")
+    with open(path, "w") as f:
+        f.write('[supervisor]\nchassis_port = "%s"\nlift_port = "%s"\nudp_port = %d\n'
+                'api_port = %d\nlog_dir = "%s"\nhmac_key_file = "%s"\nmarker_id = %d\n%s'
+                % (boards.chassis.pty.path, boards.lift.pty.path, udp, api,
+                   os.path.join(tmp, "logs"), keyf, MARKER, extra))  # fmt: skip
+    return path, udp, api
+
+
+class Rig:
+    """The real supervisor in a thread (or stepped by the caller) on two fake boards."""
+
+    def __init__(self, tmp, extra=None, key=KEY, lift_fingerprint=schema.FINGERPRINT, imu_hz=400.0,
+                 thread=True):  # fmt: skip
+        self.tmp = tmp
+        self.boards = Boards(lift_fingerprint, imu_hz)
+        self.chassis, self.lift, self.imu_on = (
+            self.boards.chassis,
+            self.boards.lift,
+            self.boards.imu_on,
+        )
+        sup = {"chassis_port": self.chassis.pty.path, "lift_port": self.lift.pty.path,
+               "udp_port": 0, "api_port": 0, "log_dir": os.path.join(tmp, "logs"),
+               "marker_id": MARKER, "reopen_s": 0.1}  # fmt: skip
+        if key:
+            path = os.path.join(tmp, "key")
+            with open(path, "wb") as f:
+                f.write(key + b"\n")
+            sup["hmac_key_file"] = path
+        sup.update(extra or {})
+        self.key = key
+        try:
+            self.sup = Supervisor({"supervisor": sup})
+        except Exception:
+            self.boards.close()
+            raise
+        self.thread = None
+        if thread:
+            self.thread = threading.Thread(target=self.sup.run, args=(120.0,), daemon=True)
+            self.thread.start()
+        self.udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.epoch, self.count = 0x5EED, 0
+
+    @property
+    def imu_sent(self):
+        return self.boards.imu_sent
+
+    def alive(self):
+        return self.thread is None or self.thread.is_alive()
+
+    def pose(self, x=1200.0, y=800.0, theta=0.3, marker=MARKER, seq=None, sxy=1.5, sth=0.01,
+             signed=True):  # fmt: skip
+        """Send one camera datagram (our next counter unless seq is given)."""
+        if seq is None:
+            self.count += 1
+            seq = datagram.make_seq(self.epoch, self.count)
+        data = datagram.encode_pose((marker, x, y, theta, 10.0, sxy, sth, seq),
+                                    self.key if signed else None)  # fmt: skip
+        self.udp.sendto(data, self.sup.udp.getsockname())
+
+    def camera(self, seconds, hz=30.0, **kw):
+        """Our camera at hz for seconds (real time)."""
+        for _ in range(int(seconds * hz)):
+            self.pose(**kw)
+            time.sleep(1.0 / hz)
+
+    def client(self):
+        return Client("127.0.0.1", self.sup.api.getsockname()[1])
+
+    def close(self):
+        self.sup.stop()
+        if self.thread is not None:
+            self.thread.join(5)
+        self.sup.close()
+        self.udp.close()
+        self.boards.close()
+
+
+def _raw(sock, line, timeout=2.0):
+    """Send one raw line on a connected socket; the reply dict, or the text of what happened."""
+    sock.settimeout(timeout)
+    try:
+        sock.sendall(line)
+        buf = b""
+        while b"\n" not in buf:
+            data = sock.recv(65536)
+            if not data:
+                return "connection closed"
+            buf += data
+        return json.loads(buf.split(b"\n", 1)[0])
+    except OSError as e:
+        return "socket error: %s" % e
+
+
+def _tracked_pose(rig):
+    """IMU on, then 0.6 s of our camera: the filter runs at our pose."""
+    rig.imu_on.set()
+    time.sleep(0.2)
+    rig.camera(0.6)
+    time.sleep(0.1)
+
+
+# ---- 1: pose datagrams -----------------------------------------------------------------------
+def case_default_config_hijack(tmp):
+    """Without a key the supervisor must not start, or unsigned datagrams must not move it."""
+    try:
+        rig = Rig(tmp, key=None)
+    except ValueError as e:
+        return "insecure_udp" in str(e), "refused to start: %s" % str(e)[:90]
+    try:
+        _tracked_pose(rig)
+        for i in range(12):
+            rig.pose(2000.0, 1500.0, 0.0, seq=(1 << 64) - 12 + i, signed=False)
+        time.sleep(0.3)
+        p = rig.client().pose()
+        moved = math.hypot(p["x_mm"] - 1200.0, p["y_mm"] - 800.0)
+        return moved < 50.0, "started without a key; 12 unsigned datagrams moved it %.0f mm" % moved
+    finally:
+        rig.close()
+
+
+def case_foreign_seq_blocks_ours(tmp):
+    """A datagram with seq 2^64-1 for another marker must not make our poses replayed."""
+    rig = Rig(tmp)
+    try:
+        _tracked_pose(rig)
+        rig.pose(marker=7, seq=(1 << 64) - 1)
+        rig.pose(marker=MARKER, seq=(1 << 64) - 1, x=1210.0)  # ours too, from a broken sender
+        time.sleep(0.1)
+        before = rig.sup.validator.rejected["replayed"]
+        acc0 = rig.sup.counters["poses"]
+        rig.camera(0.5)
+        time.sleep(0.1)
+        got = rig.sup.counters["poses"] - acc0
+        replayed = rig.sup.validator.rejected["replayed"] - before
+        return got >= 14 and replayed == 0, "%d of 15 later poses fused, %d replayed" % (
+            got, replayed)  # fmt: skip
+    finally:
+        rig.close()
+
+
+def case_reordered_by_one(tmp):
+    """A datagram one step late is accepted; the same one again is a replay."""
+    rig = Rig(tmp)
+    try:
+        _tracked_pose(rig)
+        base = rig.count
+        acc0 = rig.sup.counters["poses"]
+        for c in (base + 1, base + 3, base + 2, base + 2):
+            rig.pose(seq=datagram.make_seq(rig.epoch, c))
+            time.sleep(0.02)
+        time.sleep(0.1)
+        got = rig.sup.counters["poses"] - acc0
+        return got == 3, "%d of 3 distinct (one reordered) fused, then the duplicate %s" % (
+            got, "rejected" if rig.sup.validator.rejected["replayed"] else "accepted")  # fmt: skip
+    finally:
+        rig.close()
+
+
+def case_absurd_fields(tmp):
+    """Signed datagrams with sigma 1e30 mm, sigma_theta 50 rad or theta 100 rad are refused."""
+    rig = Rig(tmp)
+    try:
+        _tracked_pose(rig)
+        acc0 = rig.sup.counters["poses"]
+        rig.pose(sxy=1e30)
+        rig.pose(sth=50.0)
+        rig.pose(theta=100.0)
+        time.sleep(0.1)
+        got = rig.sup.counters["poses"] - acc0
+        return got == 0, "%d of 3 fused (out_of_range %d)" % (
+            got, rig.sup.validator.rejected["out_of_range"])  # fmt: skip
+    finally:
+        rig.close()
+
+
+# ---- 2: requests that crash ------------------------------------------------------------------
+KILLER_REQUESTS = (
+    ("lift mode [1]", b'{"op":"lift","mode":[1]}\n'),
+    ("100000 x '['", b"[" * 100000 + b"\n"),
+    ("401-digit vx", b'{"op":"velocity","vx":' + b"9" * 401 + b"}\n"),
+    ("gripper preset {}", b'{"op":"gripper","preset":{}}\n'),
+    ("op as a list", b'{"op":["pose"]}\n'),
+    ("NaN hz", b'{"op":"subscribe","hz":NaN}\n'),
+    ("not UTF-8", b'{"op":"\xff\xfe"}\n'),
+)
+
+
+def case_killer_requests(tmp):
+    """Each request gets ok: false and the supervisor keeps running with its estimate."""
+    rig = Rig(tmp)
+    try:
+        _tracked_pose(rig)
+        bad = []
+        for name, line in KILLER_REQUESTS:
+            s = socket.create_connection(rig.sup.api.getsockname(), timeout=2.0)
+            reply = _raw(s, line)
+            s.close()
+            if not (isinstance(reply, dict) and reply.get("ok") is False and reply.get("error")):
+                bad.append("%s: %s" % (name, reply if isinstance(reply, str) else "ok"))
+            time.sleep(0.05)
+        alive = rig.alive()
+        pose = rig.client().pose() if alive else None
+        ok = not bad and alive and pose is not None
+        return ok, ("all %d answered ok:false, still running" % len(KILLER_REQUESTS)) if ok else (
+            "%s; supervisor %s" % ("; ".join(bad) or "answered", "alive" if alive else "DEAD")
+        )
+    finally:
+        rig.close()
+
+
+# ---- 3: bursts and clients -------------------------------------------------------------------
+def case_burst_one_turn(tmp):
+    """One loop turn answers at most a few requests of a 1000-request burst (the rest waits)."""
+    rig = Rig(tmp, thread=False)
+    try:
+        rig.sup.step(0.01)
+        s = socket.create_connection(rig.sup.api.getsockname(), timeout=2.0)
+        rig.sup.step(0.01)  # accept
+        s.sendall(b"{}\n" * 1000)
+        time.sleep(0.2)
+        rig.sup.step(0.0)
+        time.sleep(0.05)
+        s.setblocking(False)
+        try:
+            n = s.recv(1 << 20).count(b"\n")
+        except BlockingIOError:
+            n = 0
+        s.close()
+        return 0 < n <= 16, "%d of 1000 requests answered in one loop turn" % n
+    finally:
+        rig.close()
+
+
+def case_descriptor_exhaustion(tmp):
+    """With 64 file descriptors, 100 idle clients must not lock a new robot program out."""
+    boards = Boards()
+    cfg, _udp, port = config_file(tmp, boards)
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_NOFILE, (64, 64))
+
+    proc = subprocess.Popen([sys.executable, "-m", "pi.supervisor", "--config", cfg, "--duration",
+                             "20"], cwd=ROOT, preexec_fn=limit, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)  # fmt: skip
+    idle = []
+    try:
+        for _ in range(100):
+            try:
+                idle.append(socket.create_connection(("127.0.0.1", port), timeout=0.5))
+                break
+            except OSError:
+                time.sleep(0.1)
+        for _ in range(99):
+            try:
+                idle.append(socket.create_connection(("127.0.0.1", port), timeout=0.5))
+            except OSError:
+                pass
+            time.sleep(0.005)
+        s = socket.create_connection(("127.0.0.1", port), timeout=2.0)
+        reply = _raw(s, b'{"op":"status"}\n', timeout=3.0)
+        s.close()
+        ok = isinstance(reply, dict) and reply.get("ok") is True
+        return ok, ("a new client after 100 idle ones is answered (%s clients held)"
+                    % reply.get("clients") if ok else "a new client after 100 idle ones: %s"
+                    % (reply if isinstance(reply, str) else reply.get("error")))  # fmt: skip
+    finally:
+        for s in idle:
+            s.close()
+        proc.terminate()
+        proc.wait(10)
+        boards.close()
+
+
+def case_idle_timeout(tmp):
+    """A client that sends nothing for client_idle_s is closed; a subscriber is kept."""
+    rig = Rig(tmp, extra={"client_idle_s": 1.0})
+    try:
+        idle = socket.create_connection(rig.sup.api.getsockname(), timeout=3.0)
+        sub = rig.client()
+        sub.request(op="subscribe", hz=1.0)
+        got = b""
+        try:
+            while True:
+                data = idle.recv(4096)
+                if not data:
+                    break
+                got += data
+            closed = True
+        except OSError:
+            closed = False
+        subscribed = len(rig.sup.clients) == 1
+        idle.close()
+        sub.close()
+        return closed and subscribed, "idle client %s, subscriber %s" % (
+            "closed (%s)" % got.decode().strip() if closed else "still open after 3 s",
+            "kept" if subscribed else "closed")  # fmt: skip
+    finally:
+        rig.close()
+
+
+# ---- 4: health that tells the truth ----------------------------------------------------------
+def case_imu_lost_pose_stale(tmp):
+    """After the IMU stops, pose replies say imu_stale, imu_blackout and degraded."""
+    rig = Rig(tmp)
+    try:
+        _tracked_pose(rig)
+        rig.imu_on.clear()
+        time.sleep(0.6)
+        p = rig.client().pose()
+        f = p.get("flags", {})
+        ok = (
+            p.get("imu_stale") is True
+            and f.get("imu_blackout") is True
+            and f.get("degraded") is True
+        )
+        return ok, "0.6 s after the IMU stopped: imu_stale %s, imu_blackout %s, degraded %s" % (
+            p.get("imu_stale"), f.get("imu_blackout"), f.get("degraded"))  # fmt: skip
+    finally:
+        rig.close()
+
+
+def case_estop_link_down(tmp):
+    """With the chassis link down, estop answers an error (and nothing is sent)."""
+    rig = Rig(tmp, thread=False)
+    try:
+        for _ in range(20):
+            rig.sup.step(0.01)
+        s = socket.create_connection(rig.sup.api.getsockname(), timeout=2.0)
+        rig.sup.chassis.close()  # the serial port went away
+        rig.sup.chassis.path = os.path.join(tmp, "unplugged")
+        s.sendall(b'{"op":"estop"}\n')
+        for _ in range(20):
+            rig.sup.step(0.01)
+        reply = _raw(s, b"")
+        s.close()
+        ok = (
+            isinstance(reply, dict)
+            and reply.get("ok") is False
+            and "down" in reply.get("error", "")
+        )
+        return ok, "estop with the chassis link down: %s" % (
+            reply if isinstance(reply, str) else json.dumps(reply)[:90])  # fmt: skip
+    finally:
+        rig.close()
+
+
+def case_foreign_board(tmp):
+    """A lift/IMU board with another schema fingerprint: its IMU not fused, commands refused."""
+    rig = Rig(tmp, lift_fingerprint=schema.FINGERPRINT ^ 0x5A5A5A5A)
+    try:
+        rig.imu_on.set()
+        time.sleep(0.3)
+        rig.camera(0.5)
+        time.sleep(0.1)
+        fused = rig.sup.counters["imu"]
+        c = rig.client()
+        reply = _raw(c.sock, b'{"op":"lift","mode":"home"}\n')
+        refused = isinstance(reply, dict) and reply.get("ok") is False
+        st = c.status()
+        ok = fused == 0 and refused and st["links"]["lift_imu"].get("foreign") is True
+        return ok, "%d of %d foreign IMU samples fused; lift command %s" % (
+            fused, rig.imu_sent, "refused" if refused else "answered ok")  # fmt: skip
+    finally:
+        rig.close()
+
+
+# ---- 5: configuration ------------------------------------------------------------------------
+CONFIG_MISTAKES = (
+    ("[supervsor]", '[supervsor]\nmodel = "bogus"\n', "supervisor"),
+    ("[filtr]", "[filtr]\ngate = 3.0\n", "filter"),
+    ("marker_id = 1.5", "marker_id = 1.5\n", "marker_id"),
+    ("reinit_after = 2.5", "[filter]\nreinit_after = 2.5\n", "reinit_after"),
+    ("udp_port = 5005.5", "udp_port = 5005.5", "udp_port"),
+    ("supervisor = 5", None, "supervisor"),
+    ("thesis model, bad [filter]", 'model = "ekf_thesis"\n[filter]\ngate = -1.0\n', "gate"),
+    ("cmd_hzz", "cmd_hzz = 50.0\n", "cmd_hz"),
+    ("array for a number", "cmd_hz = [1, 2]\n", "cmd_hz"),
+)
+
+
+def case_config_mistakes(tmp):
+    """Each mistake: exit 2, a message naming the key or the closest section, no traceback."""
+    chassis, lift = PtyPair(), PtyPair()
+    keyf = os.path.join(tmp, "key")
+    with open(keyf, "wb") as f:
+        f.write(KEY)
+    base = ('[supervisor]\nchassis_port = "%s"\nlift_port = "%s"\nudp_port = 0\napi_port = 0\n'
+            'log_dir = "%s"\nhmac_key_file = "%s"\n' % (chassis.path, lift.path,
+            os.path.join(tmp, "logs"), keyf))  # fmt: skip
+    bad = []
+    try:
+        for name, text, word in CONFIG_MISTAKES:
+            cfg = os.path.join(tmp, "bad.toml")
+            if text is None:
+                body = "supervisor = 5\n"
+            elif text.startswith("["):
+                body = text + base
+            elif text.startswith("udp_port"):
+                body = base.replace("udp_port = 0", text)
+            else:
+                body = base + text
+            with open(cfg, "w") as f:
+                f.write(body)
+            r = subprocess.run([sys.executable, "-m", "pi.supervisor", "--config", cfg,
+                                "--duration", "0.3"], cwd=ROOT, capture_output=True, text=True,
+                               timeout=60)  # fmt: skip
+            if r.returncode != 2 or word not in r.stderr or "Traceback" in r.stderr:
+                bad.append("%s: exit %d%s" % (name, r.returncode,
+                           ", traceback" if "Traceback" in r.stderr else ""))  # fmt: skip
+    finally:
+        chassis.close()
+        lift.close()
+    return not bad, ("all %d refused, named, no traceback" % len(CONFIG_MISTAKES)) if not bad else (
+        "; ".join(bad)
+    )
+
+
+# ---- 6: latency and cost ---------------------------------------------------------------------
+def case_nodelay(tmp):
+    """API sockets have TCP_NODELAY (no Nagle + delayed-ACK stall when a client also sends)."""
+    rig = Rig(tmp)
+    try:
+        c = rig.client()
+        c.status()
+        flags = [
+            cl.sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY) for cl in rig.sup.clients
+        ]
+        c.close()
+        return bool(flags) and all(flags), "TCP_NODELAY on the supervisor's API sockets: %s" % flags
+    finally:
+        rig.close()
+
+
+def case_hmac_c(tmp):
+    """The MAC check uses the C hmac.digest on CPython (same bytes as the pure version)."""
+    import hmac
+
+    msg = b"x" * 40
+    same = datagram.hmac_sha256(KEY, msg) == hmac.new(KEY, msg, "sha256").digest()
+    c = getattr(datagram, "_digest", None) is hmac.digest
+    return same and c, "hmac_sha256 via %s" % ("hmac.digest (C)" if c else "pure Python")
+
+
+# ---- 7: a log cut by kill -9 ------------------------------------------------------------------
+def case_kill9_replay(tmp, kills=4):
+    """Supervisors killed with SIGKILL while fusing: each log replays to its last complete step."""
+    from pi import replay
+
+    results = []
+    for k in range(kills):
+        d = os.path.join(tmp, "k%d" % k)
+        os.makedirs(d)
+        boards = Boards()
+        cfg, udp_port, _api = config_file(d, boards, "log_flush_s = 0.05\n")
+        proc = subprocess.Popen([sys.executable, "-m", "pi.supervisor", "--config", cfg],
+                                cwd=ROOT, stdout=subprocess.DEVNULL)  # fmt: skip
+        udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            boards.imu_on.set()
+            for i in range(30 + 7 * k):  # about 1 to 1.7 s of camera at 30 Hz
+                udp.sendto(datagram.encode_pose((MARKER, 1200.0, 800.0, 0.3, 10.0, 1.5, 0.01,
+                           datagram.make_seq(9, i + 1)), KEY), ("127.0.0.1", udp_port))  # fmt: skip
+                time.sleep(1 / 30)
+        finally:
+            proc.kill()
+            proc.wait(10)
+            udp.close()
+            boards.close()
+        logs = os.listdir(os.path.join(d, "logs"))
+        with open(os.devnull, "w") as null:
+            old = sys.stdout, sys.stderr
+            sys.stdout = sys.stderr = null
+            try:
+                results.append(replay.main([os.path.join(d, "logs", logs[0])]))
+            finally:
+                sys.stdout, sys.stderr = old
+    ok = all(r == 0 for r in results)
+    return ok, "%d logs cut by kill -9: replay exit codes %s" % (kills, results)
+
+
+CASES = (
+    ("default_config_hijack", "refuses to start without a key (or unsigned poses ignored)",
+     case_default_config_hijack),
+    ("foreign_seq", "seq 2^64-1 from any marker does not block ours", case_foreign_seq_blocks_ours),
+    ("reordered_by_one", "accepted once, duplicate rejected", case_reordered_by_one),
+    ("absurd_fields", "theta/sigmas out of bounds rejected", case_absurd_fields),
+    ("killer_requests", "ok:false each, loop survives", case_killer_requests),
+    ("burst_one_turn", "<= 16 requests per loop turn", case_burst_one_turn),
+    ("descriptor_exhaustion", "new client served after 100 idle ones", case_descriptor_exhaustion),
+    ("idle_timeout", "idle client closed, subscriber kept", case_idle_timeout),
+    ("imu_lost", "pose says imu_stale, imu_blackout, degraded", case_imu_lost_pose_stale),
+    ("estop_link_down", "estop answers an error", case_estop_link_down),
+    ("foreign_board", "no foreign IMU fused, commands refused", case_foreign_board),
+    ("config_mistakes", "exit 2, named, no traceback", case_config_mistakes),
+    ("tcp_nodelay", "TCP_NODELAY on API sockets", case_nodelay),
+    ("hmac_c", "C hmac.digest", case_hmac_c),
+    ("kill9_replay", "each replays, exit 0", case_kill9_replay),
+)  # fmt: skip
+
+
+def run_case(name):
+    """(passed, observed) of one case, in a fresh temporary directory."""
+    fn = {n: f for n, _e, f in CASES}[name]
+    with tempfile.TemporaryDirectory(prefix="faults-") as tmp:
+        try:
+            return fn(tmp)
+        except Exception as e:  # noqa: BLE001 - a case that crashes is a failed row, not the end
+            return False, "crashed: %s: %s" % (type(e).__name__, str(e)[:100])
+
+
+def _table(rows):
+    header = ("case", "expected", "observed", "result")
+    widths = [max(len(r[i]) for r in rows + [header]) for i in range(4)]
+    for r in [header, tuple("-" * w for w in widths)] + rows:
+        print("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip(), flush=True)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m tools.faults", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap.add_argument("--only", action="append", help="run only this case (repeat); default all")
+    ap.add_argument("--timed", action="store_true", help="also the flood/burst/latency benchmark")
+    args = ap.parse_args(argv)
+    rows = []
+    for name, expected, _fn in CASES:
+        if args.only and name not in args.only:
+            continue
+        ok, observed = run_case(name)
+        rows.append((name, expected, observed, "PASS" if ok else "FAIL"))
+    if args.timed:
+        from bench.supervisor_bench import hardening
+
+        for name, expected, observed, ok in hardening():
+            rows.append((name, expected, observed, "PASS" if ok else "FAIL"))
+    _table(rows)
+    return 0 if all(r[3] == "PASS" for r in rows) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
