@@ -53,6 +53,7 @@ flash: setup     ## make flash BOARD=chassis|lift_imu PORT=/dev/ttyUSB0 [MPYC=1]
 SERVICE_CONFIG ?= /etc/holonomic-loc.toml
 install-service: setup ## install and start the supervisor as a systemd service (on the Pi, as root)
 	test -f $(SERVICE_CONFIG) || cp deploy/supervisor.example.toml $(SERVICE_CONFIG)
+	test -f /etc/holonomic-loc.key || $(PY) -m pi.keygen /etc/holonomic-loc.key
 	sed -e 's#@ROOT@#$(CURDIR)#g' -e 's#@CONFIG@#$(SERVICE_CONFIG)#g' deploy/holonomic-loc.service > /etc/systemd/system/holonomic-loc.service
 	systemctl daemon-reload
 	systemctl enable --now holonomic-loc.service

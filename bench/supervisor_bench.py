@@ -1,10 +1,23 @@
-"""Supervisor latency: an IMU frame written to the lift/IMU pty -> the pose update on the API (host).
+"""Supervisor latency and robustness under load (host).
 
-python -m bench.supervisor_bench
+python -m bench.supervisor_bench              latency: IMU frame on the pty -> pose on the API
+python -m bench.supervisor_bench hardening    floods, a 1 MB request burst, latency while sending
+
+Latency: an IMU frame written to the lift/IMU pty -> the pose update a subscriber receives (the
+client also sends a pose request every 20 ms, so Nagle/delayed ACK would show).
+Hardening: `python -m pi.supervisor` in its own process on fake boards (IMU 400 Hz, camera 30 Hz);
+a flooder process sends 50k datagrams/s to 127.0.0.1 for FLOOD_S seconds (forged MACs, garbage,
+replays of one of our datagrams); then one client writes 1 MB of `{}\\n`. Figures: the longest gap
+between chassis commands (the board times out at 200 ms), IMU samples fused / sent, our camera
+poses fused / sent.
 """
 
 import math
+import os
+import random
 import socket
+import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -17,12 +30,17 @@ from protocol import datagram, schema
 from protocol.link import Link
 from sim.transports import PtyPair
 
+FLOOD_RATE = 50000  # datagrams/s
+FLOOD_S = 2.0  # s per flood kind
+BURST_BYTES = 1 << 20
 
-def bench(n=400):
+
+def bench(n=400, sending=True):
     tmp = tempfile.mkdtemp(prefix="supbench-")
     chassis, lift = PtyPair(), PtyPair()
     cfg = {"supervisor": {"chassis_port": chassis.path, "lift_port": lift.path, "udp_port": 0,
-                          "api_port": 0, "log_dir": tmp, "marker_id": 3}}  # fmt: skip
+                          "api_port": 0, "log_dir": tmp, "marker_id": 3,
+                          "insecure_udp": True}}  # fmt: skip
     sup = Supervisor(cfg)
     th = threading.Thread(target=sup.run, args=(60.0,), daemon=True)
     th.start()
@@ -34,16 +52,19 @@ def bench(n=400):
         return int(time.monotonic() * 1e6) & 0xFFFFFFFF
 
     for k in range(100):  # warm up: IMU and camera until the filter runs
+        if k % 20 == 0:
+            board.heartbeat(k, 1)
         board.send(schema.IMU_SAMPLE, (stamp(), 0.0, 0.0, 0.0) + q + (3, 0))
         if k % 6 == 0:
             udp.sendto(
-                datagram.encode_pose((3, 1000.0, 700.0, 0.3, 10.0, 1.5, 0.01, k)),
+                datagram.encode_pose((3, 1000.0, 700.0, 0.3, 10.0, 1.5, 0.01, k + 1)),
                 sup.udp.getsockname(),
             )
         time.sleep(0.005)
     api = Client("127.0.0.1", sup.api.getsockname()[1])
     api.request(op="subscribe", hz=1000.0)
     got = []
+    done = threading.Event()
 
     def reader():
         last_t = None
@@ -57,16 +78,30 @@ def bench(n=400):
         except (OSError, ConnectionError, ValueError):
             pass
 
+    def sender():  # the robot program also asks for things while it listens
+        while not done.is_set():
+            try:
+                api.sock.sendall(b'{"op":"pose"}\n')
+            except OSError:
+                return
+            time.sleep(0.02)
+
     rt = threading.Thread(target=reader, daemon=True)
+    st = threading.Thread(target=sender, daemon=True)
     time.sleep(0.05)
     rt.start()
+    if sending:
+        st.start()
     sent = []
-    for _ in range(n):
+    for k in range(n):
+        if k % 20 == 0:
+            board.heartbeat(k, 1)
         sent.append(time.monotonic())
         board.send(schema.IMU_SAMPLE, (stamp(), 0.0, 0.0, 0.0) + q + (3, 0))
         time.sleep(0.005)
         lift.uart.read()
     rt.join(5)
+    done.set()
     sup.stop()
     th.join(5)
     sup.close()
@@ -83,8 +118,183 @@ def bench(n=400):
     lat = np.array(lat[2:])
     p99 = float(np.percentile(lat, 99))
     return {"samples": int(len(lat)), "median_ms": float(np.median(lat)), "p99_ms": p99,
-            "max_ms": float(lat.max())}  # fmt: skip
+            "max_ms": float(lat.max()), "client_sending": sending}  # fmt: skip
+
+
+# ---- hardening -------------------------------------------------------------------------------
+def flood_main(argv):
+    """python -m bench.supervisor_bench flood PORT KIND RATE SECONDS KEYHEX: send, print the count."""
+    port, kind, rate, seconds, key = int(argv[0]), argv[1], float(argv[2]), float(argv[3]), argv[4]
+    key = bytes.fromhex(key)
+    rng = random.Random(7)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    addr = ("127.0.0.1", port)
+    good = datagram.encode_pose(
+        (3, 1200.0, 800.0, 0.3, 10.0, 1.5, 0.01, datagram.make_seq(1, 1)), key
+    )
+    if kind == "forged_mac":
+        pool = [good[:-32] + rng.randbytes(32) for _ in range(256)]
+    elif kind == "garbage":
+        pool = [rng.randbytes(rng.randrange(1, 200)) for _ in range(256)]
+    else:  # replay: the same signed datagram again and again
+        pool = [good]
+    n = 0
+    t0 = time.monotonic()
+    batch = max(1, int(rate / 1000))
+    while True:
+        t = time.monotonic() - t0
+        if t >= seconds:
+            break
+        due = int(t * rate)
+        while n < due:
+            for _ in range(batch):
+                try:
+                    sock.sendto(pool[n % len(pool)], addr)
+                except OSError:
+                    pass  # a full socket buffer drops it, as the network would
+                n += 1
+        time.sleep(0.0005)
+    print(n, flush=True)
+
+
+def _gaps(times):
+    t = np.array(times)
+    return float(np.max(np.diff(t)) * 1000.0) if len(t) > 1 else float("inf")
+
+
+def _window(boards, api, phase, seconds, camera):
+    """Run phase() for its duration while our camera sends at 30 Hz; the window's figures."""
+    st0 = api.status()
+    imu0 = boards.imu_sent
+    t0 = time.monotonic()
+    res = {}
+    th = threading.Thread(target=lambda: res.update(phase() or {}), daemon=True)
+    th.start()
+    sent = 0
+    while time.monotonic() - t0 < seconds or th.is_alive():
+        camera()
+        sent += 1
+        time.sleep(1 / 30)
+        if time.monotonic() - t0 > seconds + 30:
+            break
+    th.join(30)
+    t1 = time.monotonic()
+    time.sleep(0.2)  # let the last inputs arrive
+    st1 = api.status()
+    cmds = [t for t, _v in boards.chassis.of(schema.CHASSIS_CMD) if t0 <= t <= t1]
+    own = st1["counters"]["poses"] - st0["counters"]["poses"]
+    imu = st1["counters"]["imu"] - st0["counters"]["imu"]
+    imu_sent = boards.imu_sent - imu0
+    res.update({"cmd_gap_max_ms": round(_gaps(cmds), 1), "imu_fused": imu, "imu_sent": imu_sent,
+                "own_poses_fused": own, "own_poses_sent": sent,
+                "own_lost_pct": round(100.0 * max(0, sent - own) / max(sent, 1), 2),
+                "window_s": round(t1 - t0, 2)})  # fmt: skip
+    return res
+
+
+def hardening():
+    """Rows (name, expected, observed, ok) of the flood, burst and latency figures."""
+    from tools.faults import KEY, MARKER, ROOT, Boards, config_file
+
+    tmp = tempfile.mkdtemp(prefix="supharden-")
+    boards = Boards()
+    cfg, udp_port, api_port = config_file(tmp, boards)
+    sup = subprocess.Popen([sys.executable, "-m", "pi.supervisor", "--config", cfg], cwd=ROOT,
+                           stdout=subprocess.DEVNULL)  # fmt: skip
+    rows = []
+    udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    ctr = [0]
+
+    def camera():
+        ctr[0] += 1
+        udp.sendto(datagram.encode_pose((MARKER, 1200.0, 800.0, 0.3, 10.0, 1.5, 0.01,
+                   datagram.make_seq(77, ctr[0])), KEY), ("127.0.0.1", udp_port))  # fmt: skip
+
+    try:
+        api = None
+        for _ in range(100):
+            try:
+                api = Client("127.0.0.1", api_port, timeout=10.0)
+                break
+            except OSError:
+                time.sleep(0.1)
+        time.sleep(0.3)  # a heartbeat first: the supervisor uses a board's data only after one
+        boards.imu_on.set()
+        for _ in range(30):
+            camera()
+            time.sleep(1 / 30)
+
+        def ok_row(name, r, extra=""):
+            good = (r["cmd_gap_max_ms"] <= 100.0 and r["imu_fused"] >= r["imu_sent"] - 2
+                    and r["own_lost_pct"] <= 1.0)  # fmt: skip
+            obs = "cmd gap max %.1f ms, IMU %d/%d, own poses %d/%d (%.2f %% lost)%s" % (
+                r["cmd_gap_max_ms"], r["imu_fused"], r["imu_sent"], r["own_poses_fused"],
+                r["own_poses_sent"], r["own_lost_pct"], extra)  # fmt: skip
+            rows.append((name, "gap <= 100 ms, IMU all, own lost <= 1 %", obs, good))
+
+        r = _window(boards, api, lambda: None, FLOOD_S, camera)
+        ok_row("quiet", r)
+        for kind in ("forged_mac", "garbage", "replay"):
+
+            def flood(kind=kind):
+                p = subprocess.run([sys.executable, "-m", "bench.supervisor_bench", "flood",
+                                    str(udp_port), kind, str(FLOOD_RATE), str(FLOOD_S), KEY.hex()],
+                                   cwd=ROOT, capture_output=True, text=True, timeout=60)  # fmt: skip
+                return {"flood_sent": int(p.stdout.strip() or 0)}
+
+            r = _window(boards, api, flood, FLOOD_S, camera)
+            ok_row("flood_" + kind, r, ", %d datagrams in %.1f s (%.0f/s)" % (
+                r["flood_sent"], FLOOD_S, r["flood_sent"] / FLOOD_S))  # fmt: skip
+
+        def burst():
+            s = socket.create_connection(("127.0.0.1", api_port))
+            drained = [0]
+
+            def drain():
+                try:
+                    while True:
+                        d = s.recv(1 << 16)
+                        if not d:
+                            return
+                        drained[0] += d.count(b"\n")
+                except OSError:
+                    return
+
+            dt = threading.Thread(target=drain, daemon=True)
+            dt.start()
+            t = time.monotonic()
+            try:
+                s.sendall(b"{}\n" * (BURST_BYTES // 3))
+            except OSError:
+                pass
+            while drained[0] < BURST_BYTES // 3 and time.monotonic() - t < 30 and dt.is_alive():
+                time.sleep(0.01)
+            s.close()
+            return {"burst_answered": drained[0], "burst_s": time.monotonic() - t}
+
+        r = _window(boards, api, burst, 0.5, camera)
+        ok_row("burst_1MB", r, ", %d of %d requests answered in %.1f s" % (
+            r["burst_answered"], BURST_BYTES // 3, r["burst_s"]))  # fmt: skip
+        api.close()
+    finally:
+        sup.terminate()
+        sup.wait(10)
+        udp.close()
+        boards.close()
+    lat = bench(600, sending=True)
+    rows.append(("latency_sending", "p99 <= 5 ms", "median %.2f ms, p99 %.2f ms, max %.1f ms (%d)"
+                 % (lat["median_ms"], lat["p99_ms"], lat["max_ms"], lat["samples"]),
+                 lat["p99_ms"] <= 5.0))  # fmt: skip
+    return rows
 
 
 if __name__ == "__main__":
-    print(bench())
+    if sys.argv[1:2] == ["flood"]:
+        flood_main(sys.argv[2:])
+    elif sys.argv[1:2] == ["hardening"]:
+        from tools.faults import _table
+
+        _table([(n, e, o, "PASS" if ok else "FAIL") for n, e, o, ok in hardening()])
+    else:
+        print(bench())
+    os._exit(0)

@@ -20,6 +20,7 @@ class ApiError(RuntimeError):
 class Client:
     def __init__(self, host="127.0.0.1", port=5006, timeout=2.0):
         self.sock = socket.create_connection((host, port), timeout=timeout)
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # no Nagle stall
         self._buf = b""
 
     def close(self):

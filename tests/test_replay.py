@@ -57,3 +57,16 @@ def test_corrupt_rows_are_reported_with_their_line_and_the_rest_is_used(tmp_path
 def test_a_missing_log_is_a_clear_error(tmp_path, capsys):
     assert replay.main([str(tmp_path / "nope.csv")]) == 2
     assert "cannot read" in capsys.readouterr().err
+
+
+def test_a_log_cut_between_an_imu_row_and_its_estimate_replays_to_the_last_step(tmp_path, capsys):
+    path, _est = _logged_run(tmp_path, "ekf")
+    lines = path.read_text().splitlines(True)
+    imu = [i for i, ln in enumerate(lines) if ",IMU," in ln and ",EKF," in lines[i + 1]]
+    path.write_text("".join(lines[: imu[-5] + 1]))  # killed after writing an IMU row
+    assert replay.main([str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "last complete step" in out and "difference from the log: 0\n" in out
+    path.write_text("".join(lines[: imu[-5] + 1]) + lines[imu[-5] + 1][:9])  # ... mid-row
+    assert replay.main([str(path)]) == 0
+    assert "the log was cut here" in capsys.readouterr().err

@@ -175,3 +175,23 @@ def test_configuration_errors_name_the_key(tmp_path):
     r = subprocess.run([sys.executable, "-m", "pi.supervisor", "--config", str(tmp_path / "none.toml")],
                        capture_output=True, text=True, timeout=60)  # fmt: skip
     assert r.returncode == 2 and "not found" in r.stderr
+
+
+def test_the_example_config_passes_every_check():
+    from pi.settings import check_config, load_toml
+
+    s = check_config(load_toml(os.path.join(os.path.dirname(__file__), "..", "deploy",
+                                            "supervisor.example.toml")))  # fmt: skip
+    assert s.hmac_key_file and s.insecure_udp is False
+
+
+def test_keygen_writes_a_key_the_reader_accepts_and_refuses_to_overwrite(tmp_path):
+    from pi import keygen
+
+    path = tmp_path / "k"
+    assert keygen.main([str(path)]) == 0
+    assert len(datagram.read_key(str(path))) == 64 and (path.stat().st_mode & 0o777) == 0o600
+    assert keygen.main([str(path)]) == 2
+    path.write_bytes(b"short\n")
+    with pytest.raises(datagram.KeyFileError, match="fewer than 16"):
+        datagram.read_key(str(path))

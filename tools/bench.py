@@ -95,7 +95,7 @@ def filters(seconds):
 
     lat = latency()
     _table(
-        "Supervisor latency: IMU frame into the pty -> pose update on the API socket",
+        "Supervisor latency: IMU frame into the pty -> pose update on the API socket (client sending)",
         ["frames", "median ms", "p99 ms", "max ms"],
         [
             [
@@ -126,7 +126,21 @@ def vision(seconds):
     return r
 
 
-SECTIONS = {"protocol": protocol, "imu": imu, "filter": filters, "vision": vision}
+def supervisor(seconds):
+    """Floods, a 1 MB request burst and latency while a client sends (bench/supervisor_bench.py)."""
+    from bench.supervisor_bench import hardening
+
+    rows = hardening()
+    _table(
+        "Supervisor under load (50k datagrams/s floods to 127.0.0.1, 1 MB of requests)",
+        ["case", "target", "observed", "met"],
+        [[n, e, o, "yes" if ok else "NO"] for n, e, o, ok in rows],
+    )
+    return {n: {"target": e, "observed": o, "met": bool(ok)} for n, e, o, ok in rows}
+
+
+SECTIONS = {"protocol": protocol, "imu": imu, "filter": filters, "vision": vision,
+            "supervisor": supervisor}  # fmt: skip
 
 
 def main(argv=None):

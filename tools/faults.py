@@ -32,6 +32,12 @@ MARKER = 3
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
+def _seq(epoch, counter):
+    """A datagram seq: (boot epoch << 32) | counter (written out so the campaign also runs on
+    older code)."""
+    return (epoch << 32) | counter
+
+
 class FakeBoard:
     """The board end of a pty: a Link that sends what it is told and records what arrives."""
 
@@ -163,7 +169,7 @@ class Rig:
         """Send one camera datagram (our next counter unless seq is given)."""
         if seq is None:
             self.count += 1
-            seq = datagram.make_seq(self.epoch, self.count)
+            seq = _seq(self.epoch, self.count)
         data = datagram.encode_pose((marker, x, y, theta, 10.0, sxy, sth, seq),
                                     self.key if signed else None)  # fmt: skip
         self.udp.sendto(data, self.sup.udp.getsockname())
@@ -257,7 +263,7 @@ def case_reordered_by_one(tmp):
         base = rig.count
         acc0 = rig.sup.counters["poses"]
         for c in (base + 1, base + 3, base + 2, base + 2):
-            rig.pose(seq=datagram.make_seq(rig.epoch, c))
+            rig.pose(seq=_seq(rig.epoch, c))
             time.sleep(0.02)
         time.sleep(0.1)
         got = rig.sup.counters["poses"] - acc0
@@ -367,7 +373,10 @@ def case_descriptor_exhaustion(tmp):
             except OSError:
                 pass
             time.sleep(0.005)
-        s = socket.create_connection(("127.0.0.1", port), timeout=2.0)
+        try:
+            s = socket.create_connection(("127.0.0.1", port), timeout=2.0)
+        except OSError as e:
+            return False, "a new client after 100 idle ones: %s" % e
         reply = _raw(s, b'{"op":"status"}\n', timeout=3.0)
         s.close()
         ok = isinstance(reply, dict) and reply.get("ok") is True
@@ -570,7 +579,7 @@ def case_kill9_replay(tmp, kills=4):
             boards.imu_on.set()
             for i in range(30 + 7 * k):  # about 1 to 1.7 s of camera at 30 Hz
                 udp.sendto(datagram.encode_pose((MARKER, 1200.0, 800.0, 0.3, 10.0, 1.5, 0.01,
-                           datagram.make_seq(9, i + 1)), KEY), ("127.0.0.1", udp_port))  # fmt: skip
+                           _seq(9, i + 1)), KEY), ("127.0.0.1", udp_port))  # fmt: skip
                 time.sleep(1 / 30)
         finally:
             proc.kill()
