@@ -198,3 +198,52 @@ def test_hmac_matches_rfc4231_case_2():
     assert binascii.hexlify(mac) == (
         b"5bdcc146bf60754e6a042426089575c75a003f089d2739839dec58b964ec3843"
     )
+
+
+def test_replay_windows_are_per_marker_and_epoch_and_tolerate_reordering():
+    key = b"0123456789abcdef"
+    v = datagram.PoseValidator(key=key, max_age_ms=300.0)
+    ep = 0x1234
+
+    def send(seq, marker=7, now=0.0):
+        data = datagram.encode_pose((marker, 600.0, 1400.0, 0.5, 10.0, 2.0, 0.02, seq), key)
+        return v.check(data, now)[1]
+
+    assert send(datagram.make_seq(ep, 5)) is None
+    assert send(datagram.make_seq(ep, 7)) is None
+    assert send(datagram.make_seq(ep, 6)) is None  # one step late: accepted once
+    assert send(datagram.make_seq(ep, 6)) == "replayed"
+    assert send(datagram.make_seq(ep, 7 + datagram.WINDOW)) is None
+    assert send(datagram.make_seq(ep, 7)) == "replayed"  # now beyond the window
+    # Another marker's or another epoch's seq of 2^64-1 blocks nobody.
+    assert send((1 << 64) - 1, marker=9) is None
+    assert send((1 << 64) - 1) is None
+    assert send(datagram.make_seq(ep, 8 + datagram.WINDOW)) is None
+    # A new epoch (the sender restarted) opens its own stream; when the marker's streams are full,
+    # it replaces only one that has been silent, and that epoch is never accepted again.
+    for e in (0x2000, 0x2001):
+        assert send(datagram.make_seq(e, 1), now=0.5) is None
+    assert send(datagram.make_seq(ep, 9 + datagram.WINDOW), now=0.55) is None
+    assert send(datagram.make_seq(0x3000, 1), now=0.6) == "replayed"  # all 4 busy
+    assert send(datagram.make_seq(0x3000, 1), now=5.0) is None  # the oldest silent: replaced
+    assert send(datagram.make_seq(ep, 10 + datagram.WINDOW), now=5.1) is None  # ep was in use
+    stale = [k for k in v.guard.retired]
+    assert stale == [(7, 0xFFFFFFFF)]
+    assert send(datagram.make_seq(stale[0][1], 1000), marker=stale[0][0], now=9.0) == "replayed"
+
+
+def test_datagram_fields_out_of_bounds_are_refused():
+    v = datagram.PoseValidator()
+    assert (
+        v.check(datagram.encode_pose((7, 600.0, 1400.0, 7.0, 10.0, 2.0, 0.02, 1)))[1]
+        == "out_of_range"
+    )
+    assert (
+        v.check(datagram.encode_pose((7, 600.0, 1400.0, 0.5, 10.0, 2e4, 0.02, 2)))[1]
+        == "out_of_range"
+    )
+    assert (
+        v.check(datagram.encode_pose((7, 600.0, 1400.0, 0.5, 10.0, 2.0, 4.0, 3)))[1]
+        == "out_of_range"
+    )
+    assert v.check(datagram.encode_pose((7, 600.0, 1400.0, 0.5, 10.0, 2.0, 0.02, 4)))[1] is None
