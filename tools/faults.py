@@ -408,7 +408,11 @@ def case_idle_timeout(tmp):
             closed = True
         except OSError:
             closed = False
-        subscribed = len(rig.sup.clients) == 1
+        try:  # the subscriber still gets its pushes after the idle client was closed
+            sub.sock.settimeout(2.5)
+            subscribed = "pose" in sub._line()
+        except (OSError, ValueError):
+            subscribed = False
         idle.close()
         sub.close()
         return closed and subscribed, "idle client %s, subscriber %s" % (
