@@ -11,7 +11,7 @@ restart of either side needs no stored state and one sender's bad seq cannot blo
 import hashlib
 import struct
 
-try:  # CPython: the C implementation (about 1 us a datagram instead of ~17 us)
+try:  # CPython: C implementations (a datagram's MAC in ~1 us instead of ~17 us)
     import hmac as _hmac
 
     _digest = _hmac.digest
@@ -36,6 +36,11 @@ _X = field_index(CAMERA_POSE, "x")
 _Y = field_index(CAMERA_POSE, "y")
 _TH = field_index(CAMERA_POSE, "theta")
 _MARKER = field_index(CAMERA_POSE, "marker_id")
+_CHARS = [f[1] for f in BY_ID[CAMERA_POSE][2]]
+_MARKER_AT = _HEAD + struct.calcsize("<" + "".join(_CHARS[:_MARKER]))  # byte offsets in a datagram
+_SEQ_AT = _HEAD + struct.calcsize("<" + "".join(_CHARS[:_SEQ]))
+_PEEK = "<" + _CHARS[_MARKER]
+_PEEK_SEQ = "<" + _CHARS[_SEQ]
 KEY_MIN = 16  # bytes: the shortest key read_key accepts (pi.keygen writes 64 hex characters)
 MAX_SIGMA_XY = 10000.0  # mm: a camera sigma above this is not a measurement
 MAX_SIGMA_THETA = 3.1416  # rad
@@ -103,6 +108,32 @@ def hmac_sha256(key, msg):
     outer = hashlib.sha256(bytes([b ^ 0x5C for b in key]))
     outer.update(inner.digest())
     return outer.digest()
+
+
+class Mac:
+    """HMAC-SHA256 with one key, for checking many datagrams: on CPython the key's inner and outer
+    hash states are computed once and copied per message (C hashlib, ~2x faster than hmac.digest,
+    which sets the key up each call); on MicroPython (no hash copy()) hmac_sha256 per message."""
+
+    def __init__(self, key):
+        self.key = key
+        self._inner = self._outer = None
+        probe = hashlib.sha256()
+        if _digest is not None and hasattr(probe, "copy"):
+            k = hashlib.sha256(key).digest() if len(key) > _BLOCK else bytes(key)
+            k = k + bytes(_BLOCK - len(k))
+            self._inner = hashlib.sha256(bytes([b ^ 0x36 for b in k]))
+            self._outer = hashlib.sha256(bytes([b ^ 0x5C for b in k]))
+        self.kind = "precomputed C hashlib" if self._inner is not None else "pure Python"
+
+    def digest(self, msg):
+        if self._inner is None:
+            return hmac_sha256(self.key, msg)
+        inner = self._inner.copy()
+        inner.update(msg)
+        outer = self._outer.copy()
+        outer.update(inner.digest())
+        return outer.digest()
 
 
 def _same(a, b):
@@ -208,6 +239,7 @@ class PoseValidator:
     def __init__(self, key=None, max_age_ms=500.0, bounds_mm=(-500.0, -500.0, 3500.0, 2500.0),
                  clock=None):  # fmt: skip
         self.key = key or None
+        self.mac = Mac(self.key) if self.key else None
         self.max_age_ms = max_age_ms
         self.bounds_mm = bounds_mm
         self.guard = ReplayGuard()
@@ -241,10 +273,14 @@ class PoseValidator:
         if self.key:
             if n != PLAIN_SIZE + MAC_SIZE:
                 return "unauthenticated"
-            if not _same(hmac_sha256(self.key, data[:PLAIN_SIZE]), data[PLAIN_SIZE:]):
+            if not _same(self.mac.digest(data[:PLAIN_SIZE]), data[PLAIN_SIZE:]):
                 return "bad_mac"
         elif n != PLAIN_SIZE:
             return "unexpected_mac"
+        marker = struct.unpack_from(_PEEK, data, _MARKER_AT)[0]
+        seq = struct.unpack_from(_PEEK_SEQ, data, _SEQ_AT)[0]
+        if self.guard.verdict(marker, seq, now) is not None:  # cheap: before decoding
+            return "replayed"
         try:
             values = decode_payload(CAMERA_POSE, data, _HEAD, _BODY)
         except CodecError:
@@ -260,9 +296,6 @@ class PoseValidator:
             or abs(values[_TH]) > MAX_THETA
         ):
             return "out_of_range"
-        replay = self.guard.verdict(values[_MARKER], values[_SEQ], now)
-        if replay is not None:
-            return replay
         if values[_AGE] > self.max_age_ms:
             return "stale"
         return values

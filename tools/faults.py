@@ -556,13 +556,16 @@ def case_nodelay(tmp):
 
 
 def case_hmac_c(tmp):
-    """The MAC check uses the C hmac.digest on CPython (same bytes as the pure version)."""
+    """The MAC check runs in C on CPython (same bytes as the standard hmac module)."""
     import hmac
 
     msg = b"x" * 40
+    v = datagram.PoseValidator(KEY)
+    mac = getattr(v, "mac", None)
     same = datagram.hmac_sha256(KEY, msg) == hmac.new(KEY, msg, "sha256").digest()
-    c = getattr(datagram, "_digest", None) is hmac.digest
-    return same and c, "hmac_sha256 via %s" % ("hmac.digest (C)" if c else "pure Python")
+    same = same and (mac is None or mac.digest(msg) == hmac.new(KEY, msg, "sha256").digest())
+    c = getattr(datagram, "_digest", None) is hmac.digest and "C" in getattr(mac, "kind", "")
+    return same and c, "datagram MACs via %s" % (getattr(mac, "kind", "pure Python"))
 
 
 # ---- 7: a log cut by kill -9 ------------------------------------------------------------------
@@ -617,7 +620,7 @@ CASES = (
     ("foreign_board", "no foreign IMU fused, commands refused", case_foreign_board),
     ("config_mistakes", "exit 2, named, no traceback", case_config_mistakes),
     ("tcp_nodelay", "TCP_NODELAY on API sockets", case_nodelay),
-    ("hmac_c", "C hmac.digest", case_hmac_c),
+    ("hmac_c", "MAC computed in C", case_hmac_c),
     ("kill9_replay", "each replays, exit 0", case_kill9_replay),
 )  # fmt: skip
 
