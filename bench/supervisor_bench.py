@@ -1,6 +1,7 @@
 """Supervisor latency and robustness under load (host).
 
 python -m bench.supervisor_bench              latency: IMU frame on the pty -> pose on the API
+python -m bench.supervisor_bench nosend       the same with a client that only listens
 python -m bench.supervisor_bench hardening    floods, a 1 MB request burst, latency while sending
 
 Latency: an IMU frame written to the lift/IMU pty -> the pose update a subscriber receives (the
@@ -35,15 +36,33 @@ FLOOD_S = 2.0  # s per flood kind
 BURST_BYTES = 1 << 20
 
 
-def bench(n=400, sending=True):
+def bench(n=400, sending=True, process=False):
+    """IMU frame -> pose latency; sending: the client also sends requests; process: the
+    supervisor runs as `python -m pi.supervisor` (as deployed) instead of a thread here."""
     tmp = tempfile.mkdtemp(prefix="supbench-")
     chassis, lift = PtyPair(), PtyPair()
     cfg = {"supervisor": {"chassis_port": chassis.path, "lift_port": lift.path, "udp_port": 0,
                           "api_port": 0, "log_dir": tmp, "marker_id": 3,
                           "insecure_udp": True}}  # fmt: skip
-    sup = Supervisor(cfg)
-    th = threading.Thread(target=sup.run, args=(60.0,), daemon=True)
-    th.start()
+    proc = None
+    if process:
+        from tools.faults import ROOT, free_port
+
+        udp_port, api_port = free_port(socket.SOCK_DGRAM), free_port()
+        path = os.path.join(tmp, "sup.toml")
+        with open(path, "w") as f:
+            f.write('[supervisor]\nchassis_port = "%s"\nlift_port = "%s"\nudp_port = %d\n'
+                    'api_port = %d\nlog_dir = "%s"\nmarker_id = 3\ninsecure_udp = true\n'
+                    % (chassis.path, lift.path, udp_port, api_port, tmp))  # fmt: skip
+        proc = subprocess.Popen([sys.executable, "-m", "pi.supervisor", "--config", path],
+                                cwd=ROOT, stdout=subprocess.DEVNULL)  # fmt: skip
+        udp_addr, api_addr = ("127.0.0.1", udp_port), ("127.0.0.1", api_port)
+        time.sleep(1.0)
+    else:
+        sup = Supervisor(cfg)
+        th = threading.Thread(target=sup.run, args=(60.0,), daemon=True)
+        th.start()
+        udp_addr, api_addr = sup.udp.getsockname(), ("127.0.0.1", sup.api.getsockname()[1])
     board = Link(lift.uart.write, schema.NODE_LIFT_IMU)
     q = (0.0, 0.0, math.sin(0.15), math.cos(0.15))
     udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -57,11 +76,12 @@ def bench(n=400, sending=True):
         board.send(schema.IMU_SAMPLE, (stamp(), 0.0, 0.0, 0.0) + q + (3, 0))
         if k % 6 == 0:
             udp.sendto(
-                datagram.encode_pose((3, 1000.0, 700.0, 0.3, 10.0, 1.5, 0.01, k + 1)),
-                sup.udp.getsockname(),
+                datagram.encode_pose((3, 1000.0, 700.0, 0.3, 10.0, 1.5, 0.01, k + 1)), udp_addr
             )
         time.sleep(0.005)
-    api = Client("127.0.0.1", sup.api.getsockname()[1])
+        lift.uart.read()
+        chassis.uart.read()
+    api = Client(*api_addr)
     api.request(op="subscribe", hz=1000.0)
     got = []
     done = threading.Event()
@@ -100,11 +120,16 @@ def bench(n=400, sending=True):
         board.send(schema.IMU_SAMPLE, (stamp(), 0.0, 0.0, 0.0) + q + (3, 0))
         time.sleep(0.005)
         lift.uart.read()
+        chassis.uart.read()
     rt.join(5)
     done.set()
-    sup.stop()
-    th.join(5)
-    sup.close()
+    if proc is not None:
+        proc.terminate()
+        proc.wait(10)
+    else:
+        sup.stop()
+        th.join(5)
+        sup.close()
     api.close()
     # Match each pose to its IMU frame: the pose's t is the frame's sensor time mapped onto the
     # supervisor's monotonic clock at the smallest transit delay seen, so the frame is the last
@@ -118,7 +143,8 @@ def bench(n=400, sending=True):
     lat = np.array(lat[2:])
     p99 = float(np.percentile(lat, 99))
     return {"samples": int(len(lat)), "median_ms": float(np.median(lat)), "p99_ms": p99,
-            "max_ms": float(lat.max()), "client_sending": sending}  # fmt: skip
+            "max_ms": float(lat.max()), "client_sending": sending,
+            "supervisor": "process" if process else "thread"}  # fmt: skip
 
 
 # ---- hardening -------------------------------------------------------------------------------
@@ -281,10 +307,12 @@ def hardening():
         sup.wait(10)
         udp.close()
         boards.close()
-    lat = bench(600, sending=True)
-    rows.append(("latency_sending", "p99 <= 5 ms", "median %.2f ms, p99 %.2f ms, max %.1f ms (%d)"
-                 % (lat["median_ms"], lat["p99_ms"], lat["max_ms"], lat["samples"]),
-                 lat["p99_ms"] <= 5.0))  # fmt: skip
+    for process in (True, False):
+        lat = bench(600, sending=True, process=process)
+        rows.append(("latency_sending_" + lat["supervisor"], "p99 <= 5 ms",
+                     "median %.2f ms, p99 %.2f ms, max %.1f ms (%d poses)" % (
+                         lat["median_ms"], lat["p99_ms"], lat["max_ms"], lat["samples"]),
+                     lat["p99_ms"] <= 5.0))  # fmt: skip
     return rows
 
 
@@ -296,5 +324,5 @@ if __name__ == "__main__":
 
         _table([(n, e, o, "PASS" if ok else "FAIL") for n, e, o, ok in hardening()])
     else:
-        print(bench())
+        print(bench(sending=sys.argv[1:2] != ["nosend"]))
     os._exit(0)

@@ -16,7 +16,7 @@ import numpy as np
 from pi import models
 from pi.eventlog import read_log
 from pi.runner import run
-from pi.settings import SettingsError, load_toml
+from pi.settings import SettingsError, check_config, load_toml
 
 
 def replay(log, model=None, overrides=None):
@@ -64,6 +64,7 @@ def main(argv=None):
     if args.config:
         try:
             cfg = load_toml(args.config)
+            check_config(cfg)  # a misspelled section or key is an error, not ignored
         except SettingsError as e:
             print("replay: %s" % e, file=sys.stderr)
             return 2
