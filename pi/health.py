@@ -9,6 +9,8 @@ Conditions (a name -> the text of the warning):
     <port>_foreign  a board speaks another protocol version (its data is refused)
 """
 
+CHECK_S = 0.05  # s between two checks of the conditions
+
 
 class Health:
     """tick(sup, now) once per loop turn; .active: {condition: text} of what is wrong now."""
@@ -24,6 +26,7 @@ class Health:
         self._next_summary = now + settings.health_s
         self._last = None  # counters at the last summary
         self._rate_base = None  # (t, imu count, own poses) one second ago
+        self._next_check = now
 
     def _conditions(self, sup, now):
         s = self.s
@@ -48,6 +51,10 @@ class Health:
         return c
 
     def tick(self, sup, now):
+        """Check the conditions (every CHECK_S), warn on each change, print the summary when due."""
+        if now < self._next_check:
+            return
+        self._next_check = now + CHECK_S
         if now >= self._next_rate:
             base = self._rate_base
             cur = (now, sup.counters["imu"], sup.counters["poses"])
