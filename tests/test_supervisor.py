@@ -195,3 +195,32 @@ def test_keygen_writes_a_key_the_reader_accepts_and_refuses_to_overwrite(tmp_pat
     path.write_bytes(b"short\n")
     with pytest.raises(datagram.KeyFileError, match="fewer than 16"):
         datagram.read_key(str(path))
+
+
+def test_health_warns_when_inputs_degrade_and_status_has_words(tmp_path, capsys):
+    from tools.faults import Rig
+
+    rig = Rig(str(tmp_path), extra={"health_s": 0.5})
+    try:
+        rig.imu_on.set()
+        time.sleep(0.2)
+        rig.camera(0.5)
+        st0 = (0,) * 10 + (schema.CHASSIS_IDLE, 1 << schema.F_ESTOP, 0, 0)
+        rig.chassis.link.send(schema.CHASSIS_STATUS, st0)
+        time.sleep(1.3)  # the camera is silent now
+        rig.imu_on.clear()
+        time.sleep(0.4)
+        api = rig.client()
+        st = api.status()
+        pose = api.pose()
+        api.close()
+    finally:
+        rig.close()
+    out = capsys.readouterr().out
+    assert "WARNING no camera pose of marker 3" in out and "WARNING no IMU sample" in out
+    assert "supervisor: health imu" in out and "degraded: camera_silent" in out
+    assert set(st["health"]["warnings"]) == {"camera_silent", "imu_silent"}
+    cs = st["boards"]["chassis_status"]
+    assert cs["state"] == 0 and cs["state_name"] == "idle" and cs["fault_names"] == ["e-stop"]
+    assert st["health"]["imu_stale"] and pose["imu_stale"] and pose["camera_stale"]
+    assert st["links"]["chassis"]["up"] and not st["links"]["chassis"]["foreign"]
