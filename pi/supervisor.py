@@ -15,6 +15,7 @@ Health (pi/health.py): a warning line the moment an input degrades, a summary ev
 """
 
 import argparse
+import hmac
 import json
 import math
 import os
@@ -92,7 +93,9 @@ class Supervisor:
                 "[supervisor] no hmac_key_file: camera poses would be accepted from anyone on the "
                 "network; make a key (python -m pi.keygen FILE) or set insecure_udp = true"
             )
-        self.validator = datagram.PoseValidator(key, s.max_pose_age_ms, clock=clock)
+        self.validator = datagram.PoseValidator(
+            key, s.max_pose_age_ms, clock=clock, compare=hmac.compare_digest
+        )
         ports = ports or {}
         self.chassis = ports.get("chassis") or BoardPort(
             "chassis", s.chassis_port, s.baud, reopen_s=s.reopen_s

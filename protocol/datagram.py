@@ -11,16 +11,13 @@ restart of either side needs no stored state and one sender's bad seq cannot blo
 import hashlib
 import struct
 
-try:  # CPython: C implementations (a datagram's MAC in ~1 us instead of ~17 us)
-    import hmac as _hmac
-
-    _digest = _hmac.digest
-    _compare = _hmac.compare_digest
-except (ImportError, AttributeError):  # MicroPython has no hmac module
-    _digest = _compare = None
-
 from protocol.codec import CodecError, decode_payload, encode_payload
 from protocol.schema import BY_ID, CAMERA_POSE, FINGERPRINT, field_index
+
+# CPython's hash objects (C) can be copied; MicroPython's cannot. With copy() a key's inner and
+# outer HMAC states are computed once and each MAC costs two copies and two short updates (about
+# 2 us, faster than hmac.digest, which sets the key up on every call; no hmac import is needed).
+_COPY = hasattr(hashlib.sha256(), "copy")
 
 MAGIC = b"RP"
 _HEAD = 6
@@ -97,9 +94,13 @@ def make_seq(epoch, counter):
 
 
 def hmac_sha256(key, msg):
-    """RFC 2104 HMAC-SHA256: hmac.digest where the runtime has it, else in pure Python."""
-    if _digest is not None:
-        return _digest(key, msg, "sha256")
+    """RFC 2104 HMAC-SHA256 of msg (one message; Mac(key) for many)."""
+    if _COPY:
+        return Mac(key).digest(msg)
+    return _hmac_pure(key, msg)
+
+
+def _hmac_pure(key, msg):
     if len(key) > _BLOCK:
         key = hashlib.sha256(key).digest()
     key = bytes(key) + bytes(_BLOCK - len(key))
@@ -112,14 +113,13 @@ def hmac_sha256(key, msg):
 
 class Mac:
     """HMAC-SHA256 with one key, for checking many datagrams: on CPython the key's inner and outer
-    hash states are computed once and copied per message (C hashlib, ~2x faster than hmac.digest,
-    which sets the key up each call); on MicroPython (no hash copy()) hmac_sha256 per message."""
+    hash states are computed once and copied per message (C hashlib); on MicroPython (no hash
+    copy()) the whole HMAC per message."""
 
     def __init__(self, key):
         self.key = key
         self._inner = self._outer = None
-        probe = hashlib.sha256()
-        if _digest is not None and hasattr(probe, "copy"):
+        if _COPY:
             k = hashlib.sha256(key).digest() if len(key) > _BLOCK else bytes(key)
             k = k + bytes(_BLOCK - len(k))
             self._inner = hashlib.sha256(bytes([b ^ 0x36 for b in k]))
@@ -128,7 +128,7 @@ class Mac:
 
     def digest(self, msg):
         if self._inner is None:
-            return hmac_sha256(self.key, msg)
+            return _hmac_pure(self.key, msg)
         inner = self._inner.copy()
         inner.update(msg)
         outer = self._outer.copy()
@@ -138,8 +138,6 @@ class Mac:
 
 def _same(a, b):
     """Constant-time comparison of two equal-length byte strings."""
-    if _compare is not None:
-        return _compare(a, b)
     if len(a) != len(b):
         return False
     diff = 0
@@ -233,13 +231,16 @@ class PoseValidator:
     """Checks datagrams and counts each reason for rejection (rejected[reason]).
 
     key: shared secret (bytes) or None; max_age_ms: older poses are stale;
-    bounds_mm: (xmin, ymin, xmax, ymax) outside which a pose is out of range.
+    bounds_mm: (xmin, ymin, xmax, ymax) outside which a pose is out of range; clock: seconds
+    for the replay streams; compare: a constant-time bytes comparison (a host passes
+    hmac.compare_digest, C; the default is a pure loop, ~2 us on CPython).
     """
 
     def __init__(self, key=None, max_age_ms=500.0, bounds_mm=(-500.0, -500.0, 3500.0, 2500.0),
-                 clock=None):  # fmt: skip
+                 clock=None, compare=None):  # fmt: skip
         self.key = key or None
         self.mac = Mac(self.key) if self.key else None
+        self.same = compare or _same
         self.max_age_ms = max_age_ms
         self.bounds_mm = bounds_mm
         self.guard = ReplayGuard()
@@ -273,7 +274,7 @@ class PoseValidator:
         if self.key:
             if n != PLAIN_SIZE + MAC_SIZE:
                 return "unauthenticated"
-            if not _same(self.mac.digest(data[:PLAIN_SIZE]), data[PLAIN_SIZE:]):
+            if not self.same(self.mac.digest(data[:PLAIN_SIZE]), data[PLAIN_SIZE:]):
                 return "bad_mac"
         elif n != PLAIN_SIZE:
             return "unexpected_mac"

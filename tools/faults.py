@@ -556,16 +556,22 @@ def case_nodelay(tmp):
 
 
 def case_hmac_c(tmp):
-    """The MAC check runs in C on CPython (same bytes as the standard hmac module)."""
+    """The supervisor's MAC check runs in C on CPython (same bytes as the standard hmac module)."""
     import hmac
 
+    rig = Rig(tmp, thread=False)
+    try:
+        v = rig.sup.validator
+    finally:
+        rig.close()
     msg = b"x" * 40
-    v = datagram.PoseValidator(KEY)
+    ref = hmac.new(KEY, msg, "sha256").digest()
     mac = getattr(v, "mac", None)
-    same = datagram.hmac_sha256(KEY, msg) == hmac.new(KEY, msg, "sha256").digest()
-    same = same and (mac is None or mac.digest(msg) == hmac.new(KEY, msg, "sha256").digest())
-    c = getattr(datagram, "_digest", None) is hmac.digest and "C" in getattr(mac, "kind", "")
-    return same and c, "datagram MACs via %s" % (getattr(mac, "kind", "pure Python"))
+    same = datagram.hmac_sha256(KEY, msg) == ref and (mac is None or mac.digest(msg) == ref)
+    kind = getattr(mac, "kind", "pure Python")
+    cmp_c = getattr(v, "same", None) is hmac.compare_digest
+    return same and "C" in kind and cmp_c, "MAC via %s, compared by %s" % (
+        kind, "hmac.compare_digest" if cmp_c else "a Python loop")  # fmt: skip
 
 
 # ---- 7: a log cut by kill -9 ------------------------------------------------------------------
