@@ -224,3 +224,22 @@ def test_health_warns_when_inputs_degrade_and_status_has_words(tmp_path, capsys)
     assert cs["state"] == 0 and cs["state_name"] == "idle" and cs["fault_names"] == ["e-stop"]
     assert st["health"]["imu_stale"] and pose["imu_stale"] and pose["camera_stale"]
     assert st["links"]["chassis"]["up"] and not st["links"]["chassis"]["foreign"]
+
+
+def test_no_toml_value_in_any_setting_raises_anything_but_a_settings_error():
+    import datetime
+
+    from pi.settings import SECTIONS, SettingsError, check_config
+
+    odd = ("", "x", 0, -1, 1 << 70, 2.5, float("nan"), float("inf"), True, [], [1, "a"], {},
+           {"a": 1}, datetime.datetime(2026, 1, 1), datetime.time(1, 2))  # fmt: skip
+    checked = 0
+    for section, table in SECTIONS.items():
+        for row in table:
+            for value in odd:
+                try:
+                    check_config({section: {row[0]: value}})
+                except SettingsError:
+                    pass
+                checked += 1
+    assert checked == sum(len(t) for t in SECTIONS.values()) * len(odd)
