@@ -19,6 +19,7 @@ import time
 
 import numpy as np
 
+from pi.keygen import keygen
 from sim.lockstep import supervisor_config
 from sim.scenario import command_at, duration
 
@@ -227,8 +228,11 @@ def run(sc, out_dir, progress=print):
         cfg = supervisor_config(sc, os.path.join(out_dir, "logs"))
         sup_cfg = cfg["supervisor"]
         sup_cfg.pop("log_flush_s")  # the default: a realtime run flushes like the robot
+        sup_cfg.pop("insecure_udp")  # separate processes sign their datagrams like on the robot
+        key_path = os.path.join(out_dir, "camera.key")
+        keygen(key_path, force=True)
         sup_cfg.update(chassis_port=info["chassis"], lift_port=info["lift_imu"],
-                       udp_port=udp_port, api_port=api_port, reopen_s=0.2)  # fmt: skip
+                       udp_port=udp_port, api_port=api_port, reopen_s=0.2, hmac_key_file=key_path)  # fmt: skip
         with open(cfg_path, "w") as f:
             f.write(_toml(cfg))
         sup = _spawn(["pi.supervisor", "--config", cfg_path, "--duration", total + warm + 2.0], env)
@@ -239,7 +243,8 @@ def run(sc, out_dir, progress=print):
         vis = _spawn(["vision_server", "run", "--source", "http://127.0.0.1:%d/" % info["mjpeg"],
                       "--calib", calib, "--field", "eurobot2025",
                       "--robot", "%d:%r" % (rb["marker_id"], float(rb["marker_height_mm"])),
-                      "--send", "127.0.0.1:%d" % relay.port, "--duration", total + warm + 1.0,
+                      "--send", "127.0.0.1:%d" % relay.port, "--key-file", key_path,
+                      "--duration", total + warm + 1.0,
                       "--report-s", "5"], env)  # fmt: skip
         procs.append(vis)
         client = None

@@ -85,3 +85,16 @@ def test_the_runner_refuses_an_unknown_input_kind():
     mixed = run(models.make("ekf"), stream[:500] + bad * 3 + stream[500:], refused=refused)
     assert refused == {"cam": 3}
     assert np.array_equal(clean, mixed)  # the refused rows changed nothing
+
+
+def test_a_log_cut_between_an_imu_row_and_its_estimate_replays_to_the_last_step(tmp_path, capsys):
+    path, _est = _logged_run(tmp_path, "ekf")
+    lines = path.read_text().splitlines(True)
+    imu = [i for i, ln in enumerate(lines) if ",IMU," in ln and ",EKF," in lines[i + 1]]
+    path.write_text("".join(lines[: imu[-5] + 1]))  # killed after writing an IMU row
+    assert replay.main([str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "last complete step" in out and "difference from the log: 0\n" in out
+    path.write_text("".join(lines[: imu[-5] + 1]) + lines[imu[-5] + 1][:9])  # ... mid-row
+    assert replay.main([str(path)]) == 0
+    assert "the log was cut here" in capsys.readouterr().err

@@ -128,7 +128,7 @@ def test_lost_imu_holds_the_robot_and_a_missing_port_is_reopened(tmp_path):
     link_path = tmp_path / "ttyLIFT"
     cfg = {"supervisor": {"chassis_port": chassis.pty.path, "lift_port": str(link_path),
                           "udp_port": 0, "api_port": 0, "log_dir": str(tmp_path / "logs"),
-                          "reopen_s": 0.1}}  # fmt: skip
+                          "reopen_s": 0.1, "insecure_udp": True}}  # fmt: skip
     sup = Supervisor(cfg)
     th = threading.Thread(target=sup.run, args=(20.0,), daemon=True)
     th.start()
@@ -175,3 +175,71 @@ def test_configuration_errors_name_the_key(tmp_path):
     r = subprocess.run([sys.executable, "-m", "pi.supervisor", "--config", str(tmp_path / "none.toml")],
                        capture_output=True, text=True, timeout=60)  # fmt: skip
     assert r.returncode == 2 and "not found" in r.stderr
+
+
+def test_the_example_config_passes_every_check():
+    from pi.settings import check_config, load_toml
+
+    s = check_config(load_toml(os.path.join(os.path.dirname(__file__), "..", "deploy",
+                                            "supervisor.example.toml")))  # fmt: skip
+    assert s.hmac_key_file and s.insecure_udp is False
+
+
+def test_keygen_writes_a_key_the_reader_accepts_and_refuses_to_overwrite(tmp_path):
+    from pi import keygen
+
+    path = tmp_path / "k"
+    assert keygen.main([str(path)]) == 0
+    assert len(datagram.read_key(str(path))) == 64 and (path.stat().st_mode & 0o777) == 0o600
+    assert keygen.main([str(path)]) == 2
+    path.write_bytes(b"short\n")
+    with pytest.raises(datagram.KeyFileError, match="fewer than 16"):
+        datagram.read_key(str(path))
+
+
+def test_health_warns_when_inputs_degrade_and_status_has_words(tmp_path, capsys):
+    from tools.faults import Rig
+
+    rig = Rig(str(tmp_path), extra={"health_s": 0.5})
+    try:
+        rig.imu_on.set()
+        time.sleep(0.2)
+        rig.camera(0.5)
+        st0 = (0,) * 10 + (schema.CHASSIS_IDLE, 1 << schema.F_ESTOP, 0, 0)
+        rig.chassis.link.send(schema.CHASSIS_STATUS, st0)
+        time.sleep(1.3)  # the camera is silent now
+        rig.imu_on.clear()
+        time.sleep(0.4)
+        api = rig.client()
+        st = api.status()
+        pose = api.pose()
+        api.close()
+    finally:
+        rig.close()
+    out = capsys.readouterr().out
+    assert "WARNING no camera pose of marker 3" in out and "WARNING no IMU sample" in out
+    assert "supervisor: health imu" in out and "degraded: camera_silent" in out
+    assert set(st["health"]["warnings"]) == {"camera_silent", "imu_silent"}
+    cs = st["boards"]["chassis_status"]
+    assert cs["state"] == 0 and cs["state_name"] == "idle" and cs["fault_names"] == ["e-stop"]
+    assert st["health"]["imu_stale"] and pose["imu_stale"] and pose["camera_stale"]
+    assert st["links"]["chassis"]["up"] and not st["links"]["chassis"]["foreign"]
+
+
+def test_no_toml_value_in_any_setting_raises_anything_but_a_settings_error():
+    import datetime
+
+    from pi.settings import SECTIONS, SettingsError, check_config
+
+    odd = ("", "x", 0, -1, 1 << 70, 2.5, float("nan"), float("inf"), True, [], [1, "a"], {},
+           {"a": 1}, datetime.datetime(2026, 1, 1), datetime.time(1, 2))  # fmt: skip
+    checked = 0
+    for section, table in SECTIONS.items():
+        for row in table:
+            for value in odd:
+                try:
+                    check_config({section: {row[0]: value}})
+                except SettingsError:
+                    pass
+                checked += 1
+    assert checked == sum(len(t) for t in SECTIONS.values()) * len(odd)
