@@ -10,7 +10,7 @@ RESUME ?= 0
 MPYC   ?= 0
 CONFIG ?=
 
-.PHONY: help setup test test-mpy test-py lint format bench demo eval flash install-service clean
+.PHONY: help setup setup-pi setup-vision install-unit test test-mpy test-py lint format bench demo eval flash install-service clean
 
 help:            ## list the targets
 	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*##/\t/'
@@ -24,7 +24,20 @@ $(STAMP): requirements.lock
 	$(PY) -m pip install --disable-pip-version-check -q --no-deps -e .
 	touch $(STAMP)
 
+# The Raspberry Pi's set (numpy, pyserial: supervisor, pi.client, tools.check) and the vision laptop's
+# set (numpy, OpenCV): each machine installs only its own lock file. `make setup` is development.
+setup-pi: $(VENV)/.installed-pi  ## the Pi's install set only (requirements-pi.lock), for the supervisor
+setup-vision: $(VENV)/.installed-vision  ## the vision laptop's set only (requirements-vision.lock)
+
+$(VENV)/.installed-%: requirements-%.lock
+	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "needs Python >= 3.11"'
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --disable-pip-version-check -q -r $<
+	$(PY) -m pip install --disable-pip-version-check -q --no-deps -e .
+	touch $@
+
 test: setup      ## portable tests on MicroPython, then all tests on CPython
+	@command -v systemd-analyze >/dev/null || echo "make test: no systemd-analyze (apt-get install systemd): the unit check will be skipped"
 	$(MPY) -X heapsize=64M tests/mpy_run.py
 	$(PY) -m pytest -q
 
@@ -50,12 +63,28 @@ eval: setup      ## every shipped scenario in lockstep: out/eval/summary.md
 flash: setup     ## make flash BOARD=chassis|lift_imu PORT=/dev/ttyUSB0 [MPYC=1] [RESUME=1] [CONFIG=f.json]
 	$(PY) -m tools.flash --board "$(BOARD)" --port "$(PORT)" $(if $(filter 1,$(RESUME)),--resume) $(if $(filter 1,$(MPYC)),--mpy-cross) $(if $(CONFIG),--config "$(CONFIG)")
 
+# `make install-service` on the Pi (as root): Pi set, service user, unit, udev names, start.
+# `make install-unit DESTDIR=/tmp/root` writes the same files under a scratch root (no root needed,
+# nothing started): what tests/test_install_sets.py checks with `systemd-analyze verify`.
+DESTDIR        ?=
+SERVICE_USER   ?= holonomic
 SERVICE_CONFIG ?= /etc/holonomic-loc.toml
-install-service: setup ## install and start the supervisor as a systemd service (on the Pi, as root)
-	test -f $(SERVICE_CONFIG) || cp deploy/supervisor.example.toml $(SERVICE_CONFIG)
-	sed -e 's#@ROOT@#$(CURDIR)#g' -e 's#@CONFIG@#$(SERVICE_CONFIG)#g' deploy/holonomic-loc.service > /etc/systemd/system/holonomic-loc.service
+UNIT_DIR       := $(DESTDIR)/etc/systemd/system
+UDEV_DIR       := $(DESTDIR)/etc/udev/rules.d
+install-service: setup-pi install-unit ## on the Pi, as root: install and start the supervisor as a systemd service
+ifeq ($(DESTDIR),)
+	id -u $(SERVICE_USER) >/dev/null 2>&1 || useradd --system --no-create-home --home-dir /var/lib/holonomic-loc --shell /usr/sbin/nologin --groups dialout $(SERVICE_USER)
+	udevadm control --reload && udevadm trigger --subsystem-match=tty
 	systemctl daemon-reload
 	systemctl enable --now holonomic-loc.service
+	@echo "installed: systemctl status holonomic-loc; journalctl -u holonomic-loc -f"
+endif
+
+install-unit:    ## write the unit, udev rule and config (DESTDIR=scratch root for a dry run)
+	install -d $(UNIT_DIR) $(UDEV_DIR) $(dir $(DESTDIR)$(SERVICE_CONFIG))
+	test -f $(DESTDIR)$(SERVICE_CONFIG) || install -m 644 deploy/supervisor.example.toml $(DESTDIR)$(SERVICE_CONFIG)
+	sed -e 's#@ROOT@#$(CURDIR)#g' -e 's#@CONFIG@#$(SERVICE_CONFIG)#g' -e 's#@USER@#$(SERVICE_USER)#g' deploy/holonomic-loc.service > $(UNIT_DIR)/holonomic-loc.service
+	install -m 644 deploy/99-holonomic-loc.rules $(UDEV_DIR)/99-holonomic-loc.rules
 
 clean:           ## remove .venv and out/
 	rm -rf $(VENV) out .pytest_cache .hypothesis
