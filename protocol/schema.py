@@ -18,15 +18,25 @@ NODE_VISION = 4
 # Message ids. 0x0_: link, 0x1_: chassis, 0x2_: lift and gripper, 0x3_: IMU, 0x4_: camera (UDP).
 HEARTBEAT = 0x01
 FAULT = 0x02
+REQUEST = 0x03
 CHASSIS_CMD = 0x10
 ESTOP = 0x11
 CHASSIS_STATUS = 0x12
+WHEEL_TEST = 0x13
 LIFT_CMD = 0x20
 SERVO_CMD = 0x21
 LIFT_STATUS = 0x22
+LIFT_TEST = 0x23
+LIFT_COUNTS = 0x24
 IMU_SAMPLE = 0x30
 IMU_STATUS = 0x31
+IMU_INFO = 0x32
 CAMERA_POSE = 0x40
+
+# Bring-up tests (WHEEL_TEST, LIFT_TEST, python -m tools.check): the boards refuse more than this.
+TEST_DUTY_MAX = 0.5  # |duty|
+TEST_MS_MAX = 2000  # ms
+WHEEL_NAMES = ("front-left", "front-right", "rear-left", "rear-right")  # wheel index 0..3
 
 # LIFT_CMD.mode
 LIFT_STOP = 0
@@ -45,6 +55,7 @@ CHASSIS_DRIVING = 1
 CHASSIS_TIMEOUT = 2  # link silent: ramping down / stopped
 CHASSIS_ESTOP = 3
 CHASSIS_NO_PEER = 4  # no heartbeat with our fingerprint yet: commands refused
+CHASSIS_TEST = 5  # a WHEEL_TEST is turning one wheel
 
 # Fault codes (FAULT.code, and bits of the *_STATUS.faults masks: bit = 1 << code).
 F_FINGERPRINT = 0  # peer built from another protocol version
@@ -72,6 +83,9 @@ MESSAGES = (
         ("detail", "i", 1, "code-specific"),
         ("count", "H", 1, "occurrences since boot"),
     ), "A fault raised by a node."),
+    (REQUEST, "request", (
+        ("msg_id", "B", 1, "message to send back now (IMU_INFO)"),
+    ), "Ask a node for a message it sends only on request."),
     (CHASSIS_CMD, "chassis_cmd", (
         ("vx", "h", 1, "mm/s, body frame, +x forward"),
         ("vy", "h", 1, "mm/s, body frame, +y left"),
@@ -96,6 +110,11 @@ MESSAGES = (
         ("bad_frames", "H", 1, "frames dropped by the decoder, wraps"),
         ("cmd_age_ms", "H", 1, "ms since the last valid command, saturates"),
     ), "Chassis board state, at a set rate."),
+    (WHEEL_TEST, "wheel_test", (
+        ("wheel", "B", 1, "0 FL, 1 FR, 2 RL, 3 RR"),
+        ("duty", "h", 1000, "duty -1..1, + rolls the robot forward"),
+        ("ms", "H", 1, "ms, then the wheel stops"),
+    ), "Bring-up: turn one wheel alone (|duty| <= TEST_DUTY_MAX, ms <= TEST_MS_MAX)."),
     (LIFT_CMD, "lift_cmd", (
         ("mode", "B", 1, "LIFT_*"),
         ("value", "h", 10, "mm (height) or mm/s (speed)"),
@@ -113,7 +132,17 @@ MESSAGES = (
         ("faults", "H", 1, "bit mask of F_*"),
         ("servo_left", "h", 10, "deg"),
         ("servo_right", "h", 10, "deg"),
+        ("bad_frames", "H", 1, "frames dropped by the decoder, wraps"),
     ), "Lift and gripper state."),
+    (LIFT_TEST, "lift_test", (
+        ("duty", "h", 1000, "duty -1..1, + = up, homed or not"),
+        ("ms", "H", 1, "ms, then the lift stops"),
+    ), "Bring-up: drive the lift motors directly (|duty| <= TEST_DUTY_MAX, ms <= TEST_MS_MAX)."),
+    (LIFT_COUNTS, "lift_counts", (
+        ("left", "i", 1, "encoder counts, left, after enc_invert"),
+        ("right", "i", 1, "encoder counts, right, after enc_invert"),
+        ("duty", "h", 1000, "duty driven now, + = up"),
+    ), "Raw lift encoder counts, at the status rate during a lift_test and 1 s after."),
     (IMU_SAMPLE, "imu_sample", (
         ("t_us", "I", 1, "us, sensor clock, wraps at 2^32"),
         ("ax", "h", 256, "m/s^2, linear acceleration, IMU frame (Q8)"),
@@ -133,6 +162,15 @@ MESSAGES = (
         ("resets", "H", 1, "IMU hard resets"),
         ("rate_hz", "H", 1, "Hz, measured"),
     ), "IMU driver health."),
+    (IMU_INFO, "imu_info", (
+        ("ready", "B", 1, "0/1: the sensor answered its reset and runs"),
+        ("part", "I", 1, "SH-2 product id: software part number (0: no answer)"),
+        ("major", "B", 1, "software version major"),
+        ("minor", "B", 1, "software version minor"),
+        ("patch", "H", 1, "software version patch"),
+        ("build", "I", 1, "software build number"),
+        ("reset_cause", "B", 1, "SH-2 reset cause (1 power-on, 2 internal, 3 watchdog, 4 external)"),
+    ), "The BNO08x's product id response, on request."),
     (CAMERA_POSE, "camera_pose", (
         ("marker_id", "H", 1, "ArUco id"),
         ("x", "f", None, "mm, table frame"),

@@ -14,14 +14,19 @@ from protocol import framing, schema
 EXAMPLES = {
     "heartbeat": (schema.FINGERPRINT, schema.NODE_PI, 123456, 1),
     "fault": (schema.F_LIFT_STALL, schema.NODE_LIFT_IMU, -42, 3),
+    "request": (schema.IMU_INFO,),
     "chassis_cmd": (250, -125, 1.5),
     "estop": (7,),
     "chassis_status": (0.5, -0.5, 0.25, -1.0, 250, -125, 1.5, 200, -100, 1.25, 1, 0x0003, 17, 40),
+    "wheel_test": (2, -0.25, 500),
     "lift_cmd": (schema.LIFT_HEIGHT, 120.5),
     "servo_cmd": (schema.SERVO_ANGLES, 45.5, -30.0),
-    "lift_status": (120.5, 150.0, schema.LIFT_HEIGHT, 1, 0, 45.5, -30.0),
+    "lift_status": (120.5, 150.0, schema.LIFT_HEIGHT, 1, 0, 45.5, -30.0, 3),
+    "lift_test": (0.25, 300),
+    "lift_counts": (-1234, 56789, -0.125),
     "imu_sample": (4000000000, 0.5, -1.25, 9.75, 0.0, 0.0, 0.5, 0.75, 3, 0),
     "imu_status": (1234567, 2, 1, 0, 400),
+    "imu_info": (1, 10004563, 3, 2, 7, 370, 1),
     "camera_pose": (7, 600.5, 1400.25, -1.5, 150.0, 2.5, 0.0625, 1765000000123456),
 }
 # fmt: on

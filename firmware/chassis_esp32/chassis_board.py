@@ -40,6 +40,10 @@ class ChassisBoard:
         self._status_due = 0
         self._beat_due = 0
         self.faults_out = FaultReporter(self.link, schema.NODE_CHASSIS)
+        self.duties = (0.0, 0.0, 0.0, 0.0)  # what was written to the motors last
+        self.test_wheel = 0
+        self.test_duty = 0.0
+        self.test_ms = 0  # > 0 while a wheel_test runs
 
     def safe(self):
         """Every motor input low (and drivers disabled if enable pins are wired)."""
@@ -50,24 +54,52 @@ class ChassisBoard:
         self.uptime_ms += dt_ms
         for msg_id, _seq, values in self.link.poll(self.uart):
             self._handle(msg_id, values)
-        self.motors.drive(self.drive.update(dt_ms))
+        duties = self.drive.update(dt_ms)
+        if self.test_ms > 0:
+            self.test_ms -= dt_ms
+            duties = [0.0, 0.0, 0.0, 0.0]
+            if self.test_ms > 0:
+                duties[self.test_wheel] = self.test_duty
+            duties = tuple(duties)
+        self.duties = duties
+        self.motors.drive(duties)
         self._report(dt_ms)
 
     def _handle(self, msg_id, values):
         if msg_id == schema.ESTOP:
             # Honoured from any peer, even one with another protocol version.
+            self.test_ms = 0
             self.drive.estop()
             self.motors.stop()
         elif msg_id == schema.CHASSIS_CMD:
+            self.test_ms = 0  # any command ends a wheel test
             if self.link.peer_ok:
                 self.drive.command(values[0], values[1], values[2])
             else:
                 self.drive.refused += 1
+        elif msg_id == schema.WHEEL_TEST:
+            self._wheel_test(values[0], values[1], values[2])
         self.drive.faults = (
             self.drive.faults & ~(1 << schema.F_FINGERPRINT)
         ) | self.link.peer_fault()
 
+    def _wheel_test(self, wheel, duty, ms):
+        """Turn one wheel alone at duty for ms; refused while driving, e-stopped or from a stranger."""
+        d = self.drive
+        if not self.link.peer_ok or d.estopped or d.out != (0.0, 0.0, 0.0):
+            d.refused += 1
+            return
+        if wheel > 3 or abs(duty) > schema.TEST_DUTY_MAX or ms > schema.TEST_MS_MAX:
+            d.refused += 1
+            d.faults |= 1 << schema.F_BAD_COMMAND
+            return
+        self.test_wheel = wheel
+        self.test_duty = duty
+        self.test_ms = ms
+
     def state(self):
+        if self.test_ms > 0:
+            return schema.CHASSIS_TEST
         st = self.drive.state
         if not self.link.peer_ok and (st == TIMEOUT or st == schema.CHASSIS_IDLE):
             return NO_PEER
@@ -86,13 +118,14 @@ class ChassisBoard:
         if self._status_due <= 0:
             self._status_due += 1000 // self.s.status_hz
             d = self.drive
+            w = self.duties
             link.send(
                 schema.CHASSIS_STATUS,
                 (
-                    d.duties[0],
-                    d.duties[1],
-                    d.duties[2],
-                    d.duties[3],
+                    w[0],
+                    w[1],
+                    w[2],
+                    w[3],
                     d.target[0],
                     d.target[1],
                     d.target[2],

@@ -28,6 +28,8 @@ R_TIMESTAMP_REBASE = 0xFA
 R_SET_FEATURE = 0xFD
 R_GET_FEATURE_RESP = 0xFC
 R_COMMAND_RESP = 0xF1
+R_PRODUCT_ID_REQUEST = 0xF9
+R_PRODUCT_ID_RESPONSE = 0xF8
 EXEC_RESET_COMPLETE = 0x01
 
 # Lengths of the channel-3 records this driver may meet; an unknown id ends the packet.
@@ -57,6 +59,13 @@ def parse_header(buf, offset=0):
 def set_feature_command(report_id, interval_us):
     """Cargo of the set-feature command (channel 2) enabling report_id every interval_us."""
     return struct.pack("<BBBHIII", R_SET_FEATURE, report_id, 0, 0, interval_us, 0, 0)
+
+
+def parse_product_id(buf, offset=0):
+    """(reset cause, sw major, sw minor, sw part number, sw build, sw patch) of a 0xF8 record."""
+    part, build = struct.unpack_from("<II", buf, offset + 4)
+    patch = struct.unpack_from("<H", buf, offset + 12)[0]
+    return buf[offset + 1], buf[offset + 2], buf[offset + 3], part, build, patch
 
 
 def shtp_packet(channel, seq, cargo):
@@ -148,6 +157,7 @@ class Bno08x:
         self.malformed = 0
         self.resets = 0
         self.ready = False
+        self.product = None  # parse_product_id() of the first product id response
         self._state = _WAIT_READY
         self._state_ms = 0
 
@@ -208,6 +218,10 @@ class Bno08x:
     def enable(self, report_id, interval_us):
         """Send set-feature for report_id at interval_us (channel 2)."""
         self._send(CH_CONTROL, set_feature_command(report_id, interval_us))
+
+    def request_product_id(self):
+        """Ask for the product id (channel 2); service() fills self.product when it answers."""
+        self._send(CH_CONTROL, bytes([R_PRODUCT_ID_REQUEST, 0]))
 
     def _send(self, channel, cargo):
         self._write(shtp_packet(channel, self._seq_out[channel], cargo))
@@ -281,6 +295,13 @@ class Bno08x:
             if channel == CH_REPORTS and self._state == _RUNNING:
                 self._last_data_ms = now_ms
                 self._samples_from(cargo, t_ref, out)
+            elif (
+                channel == CH_CONTROL
+                and cargo >= 16
+                and self._packet[0] == R_PRODUCT_ID_RESPONSE
+                and self.product is None
+            ):
+                self.product = parse_product_id(self._packet)  # several follow: the first is SH-2's
             elif channel == CH_EXECUTABLE and cargo and self._packet[0] == EXEC_RESET_COMPLETE:
                 if self._state == _RUNNING:
                     self.resets += 1  # it reset by itself: its features are gone

@@ -16,6 +16,8 @@ from protocol import schema
 from protocol.link import FaultReporter, Link
 
 _SEND_PER_STEP = 16  # IMU frames written per step at most (27 bytes each)
+_COUNTS_AFTER_MS = 1000  # lift_counts keep coming this long after a lift_test
+_INFO_WAIT_MS = 500  # a product id request unanswered this long is reported as part 0
 
 
 def load_settings(overrides=None):
@@ -61,6 +63,11 @@ class LiftImuBoard:
         self._rate_count = 0
         self.rate_hz = 0
         self.faults = 0
+        self.duty_out = 0.0  # lift duty driven now (-1..1, + = up)
+        self.test_duty = 0.0
+        self.test_ms = 0.0  # > 0 while a lift_test drives the motors
+        self._counts_ms = 0.0  # lift_counts are sent while > 0
+        self._info_wait_ms = -1.0  # >= 0 while a product id request waits for its answer
 
     def safe(self):
         """Lift drivers off, servos limp."""
@@ -105,18 +112,53 @@ class LiftImuBoard:
             if self.link.peer_ok:
                 self._since_rx_ms = 0.0
             return
-        if msg_id != schema.LIFT_CMD and msg_id != schema.SERVO_CMD:
+        if msg_id == schema.REQUEST:
+            if values[0] == schema.IMU_INFO:
+                self._request_info()
+            return
+        if msg_id != schema.LIFT_CMD and msg_id != schema.SERVO_CMD and msg_id != schema.LIFT_TEST:
             return
         if not self.link.peer_ok:
             self.refused += 1
             return
         self._since_rx_ms = 0.0
-        if msg_id == schema.LIFT_CMD:
+        if msg_id == schema.LIFT_TEST:
+            duty, ms = values
+            if abs(duty) > schema.TEST_DUTY_MAX or ms > schema.TEST_MS_MAX:
+                self.refused += 1
+                return
+            self.lift.command(STOP, 0)  # afterwards the lift stays where the test left it
+            self.test_duty = duty
+            self.test_ms = ms
+            self._counts_ms = ms + _COUNTS_AFTER_MS
+        elif msg_id == schema.LIFT_CMD:
+            self.test_ms = 0.0  # a lift command ends a test
             self.lift.command(values[0], values[1])
         elif values[0] == schema.SERVO_ANGLES:
             self.servos.set(values[1], values[2])
         else:
             self.servos.preset(values[0])
+
+    def _request_info(self):
+        imu = self.imu
+        if imu.product is not None or not imu.ready:
+            self._send_info()
+            return
+        try:
+            imu.request_product_id()
+            self._info_wait_ms = 0.0
+        except OSError:
+            self._send_info()
+
+    def _send_info(self):
+        """imu_info from the driver's product id (part 0 when the sensor gave none)."""
+        p = self.imu.product
+        ready = 1 if self.imu.ready else 0
+        if p is None:
+            self.link.send(schema.IMU_INFO, (ready, 0, 0, 0, 0, 0, 0))
+        else:
+            self.link.send(schema.IMU_INFO, (ready, p[3], p[1], p[2], p[5], p[4], p[0]))
+        self._info_wait_ms = -1.0
 
     def _send_samples(self):
         n = min(len(self.queue), _SEND_PER_STEP)
@@ -135,6 +177,10 @@ class LiftImuBoard:
     def _drive_lift(self, period_ms):
         left, right = self._counts()
         duty = self.lift.update(left, right, period_ms)
+        if self.test_ms > 0:
+            self.test_ms -= period_ms
+            duty = self.test_duty if self.test_ms > 0 else 0.0
+        self.duty_out = duty
         self.lift_dir.value(1 if duty > 0 else 0)
         self.lift_pwm.duty_u16(int(abs(duty) * 65535 + 0.5))
 
@@ -155,6 +201,10 @@ class LiftImuBoard:
         if self._beat_due <= 0:
             self._beat_due += 1000.0 / self.s.heartbeat_hz
             self.link.heartbeat(self.uptime_ms, 1 if imu.ready else 0)
+        if self._info_wait_ms >= 0:
+            self._info_wait_ms += dt_ms
+            if imu.product is not None or self._info_wait_ms > _INFO_WAIT_MS:
+                self._send_info()
         self._status_due -= dt_ms
         if self._status_due <= 0:
             self._status_due += 1000.0 / self.s.status_hz
@@ -165,7 +215,12 @@ class LiftImuBoard:
                 lift.target if lift.mode == HEIGHT else 0.0,
                 lift.mode, 1 if lift.homed else 0, mask & 0xFFFF,
                 -1.0 if a[0] is None else a[0], -1.0 if a[1] is None else a[1],
+                self.link.decoder.bad_frames() & 0xFFFF,
             ))  # fmt: skip
+            if self._counts_ms > 0:
+                self._counts_ms -= 1000.0 / self.s.status_hz
+                left, right = self._counts()
+                self.link.send(schema.LIFT_COUNTS, (left, right, self.duty_out))
             self.link.send(schema.IMU_STATUS, (
                 imu.samples & 0xFFFFFFFF, self.dropped & 0xFFFF, imu.seq_gaps & 0xFFFF,
                 imu.resets & 0xFFFF, min(self.rate_hz, 65535),

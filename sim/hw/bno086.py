@@ -29,6 +29,9 @@ def _q(v, scale, lo=-32768, hi=32767):
 class Bno086:
     """motion(t_s) -> ((ax, ay, az) m/s^2 in the sensor frame, (qi, qj, qk, qr)); None: at rest."""
 
+    # Product id answer (part, major, minor, patch, build): example values, not a claim about a part.
+    PRODUCT = (10004563, 3, 2, 7, 370)
+
     def __init__(self, int_pin, rst_pin, motion=None, accuracy=3, boot_ms=5):
         self.int_pin = int_pin
         self.rst_pin = rst_pin
@@ -119,6 +122,11 @@ class Bno086:
             return
         channel = data[2]
         cargo = data[4:]
+        if channel == 2 and cargo[0] == 0xF9:
+            part, major, minor, patch, build = self.PRODUCT
+            # Reset cause 1 (power-on); the real part sends one response per firmware component.
+            self._queue(2, struct.pack("<BBBBIIHH", 0xF8, 1, major, minor, part, build, patch, 0))
+            return
         if channel == 2 and cargo[0] == 0xFD and len(cargo) >= 17:
             rid = cargo[1]
             interval = struct.unpack_from("<I", cargo, 5)[0]

@@ -339,3 +339,42 @@ def test_boot_pins_follow_the_config_and_survive_a_broken_one():
         18,
         19,
     ]
+
+
+# ---- bring-up: one wheel at a time ---------------------------------------------------------
+
+
+def test_wheel_test_turns_one_wheel_alone_for_its_time_then_stops():
+    b = Bench({"motor_invert": (0, 1, 0, 0)})
+    b.hello(0)
+    b.at(50, lambda: b.pi.send(schema.WHEEL_TEST, (1, 0.3, 200)))
+    b.run(400)
+    for i in (0, 2, 3):
+        assert b.level_at(i, 150) == 0 and b.level_at(i, 390) == 0
+    # Wheel FR turns on its own; motor_invert flips it on the pins, as for a drive command.
+    level = b.level_at(1, 150)
+    assert level < 0 and abs(level) > 0.25 * 65535
+    assert b.level_at(1, 262) == 0  # stopped after 200 ms (one 5 ms loop step of slack)
+    states = [v[10] for v in b.statuses()]
+    assert schema.CHASSIS_TEST in states and states[-1] != schema.CHASSIS_TEST
+    duties = [v[1] for v in b.statuses() if v[10] == schema.CHASSIS_TEST]
+    assert duties and abs(duties[0] - 0.3) < 1e-3  # the status reports the wheel's duty
+
+
+def test_wheel_test_is_refused_beyond_its_limits_from_strangers_and_ends_on_estop():
+    b = Bench()
+    b.hello(0)
+    b.at(20, lambda: b.pi.send(schema.WHEEL_TEST, (0, 0.9, 200)))  # above TEST_DUTY_MAX
+    b.at(30, lambda: b.pi.send(schema.WHEEL_TEST, (4, 0.2, 200)))  # no wheel 4
+    b.at(40, lambda: b.pi.send(schema.WHEEL_TEST, (0, 0.2, 5000)))  # above TEST_MS_MAX
+    b.run(100)
+    assert all(b.level_at(i, 99) == 0 for i in range(4)) and b.board.drive.refused == 3
+    b.at(110, lambda: b.pi.send(schema.WHEEL_TEST, (2, -0.4, 1000)))
+    b.at(300, lambda: b.pi.send(schema.ESTOP, (1,)))
+    b.run(300)
+    assert b.level_at(2, 250) < 0 and b.level_at(2, 305) == 0
+    stranger = Bench(pi_fingerprint=schema.FINGERPRINT ^ 1)
+    stranger.hello(0)
+    stranger.at(20, lambda: stranger.pi.send(schema.WHEEL_TEST, (0, 0.3, 500)))
+    stranger.run(200)
+    assert all(stranger.level_at(i, 199) == 0 for i in range(4))

@@ -306,3 +306,58 @@ def test_wrong_fingerprint_refused_and_silence_goes_safe_when_set():
     b.run(500, beat=False)
     assert b.board.servos.angles == [None, None]
     assert machine.sim_pwms[b.s.servo_pins[0]].duty_u16() == 0
+
+
+# ---- bring-up: lift test, encoder counts, product id ------------------------------------------
+
+
+def test_product_id_parses_the_sh2_layout():
+    rec = struct.pack("<BBBBIIHH", 0xF8, 4, 3, 2, 10004563, 370, 7, 0)
+    assert bno08x.parse_product_id(rec) == (4, 3, 2, 10004563, 370, 7)
+
+
+def test_lift_test_moves_unhomed_and_reports_counts_both_ways():
+    b = Board()
+    b.run(100)
+    start = b.rig.pos
+    b.pi.send(schema.LIFT_TEST, (0.3, 200))
+    b.run(600)
+    up = b.rig.pos - start
+    assert 3.0 < up < 15.0 and not b.board.lift.homed  # a few mm, no homing needed
+    counts = [v for m, _s, v in b.msgs if m == schema.LIFT_COUNTS]
+    assert counts and abs(counts[-1][0] - up * b.s.counts_per_mm) < 0.1 * up * b.s.counts_per_mm
+    assert abs(counts[-1][0] - counts[-1][1]) <= 2 and counts[-1][2] == 0.0
+    assert max(v[2] for v in counts) == 0.3  # the duty driven during the test
+    b.pi.send(schema.LIFT_TEST, (-0.3, 200))
+    b.run(600)
+    assert abs(b.rig.pos - start) < 1.0
+    b.pi.send(schema.LIFT_TEST, (0.9, 200))  # above TEST_DUTY_MAX: refused
+    b.run(300)
+    assert abs(b.rig.pos - start) < 1.0 and b.board.refused == 1
+
+
+def test_imu_info_answers_with_the_product_id_or_says_the_sensor_is_silent():
+    b = Board()
+    b.run(200)
+    b.pi.send(schema.REQUEST, (schema.IMU_INFO,))
+    b.run(100)
+    info = [v for m, _s, v in b.msgs if m == schema.IMU_INFO]
+    assert info == [(1, Bno086.PRODUCT[0], 3, 2, 7, 370, 1)]
+    # A board without a sensor on the bus: not ready, no part number; the stream is empty.
+    clock = machine.sim_reset(SimClock())
+    s = lift_imu_board.load_settings({})
+    LiftRig(s)
+    board = lift_imu_board.build(machine, s, clock)
+    uart = machine.sim_uarts[s.uart_id]
+    pi = Link(uart.sim_feed, schema.NODE_PI)
+    msgs = []
+    for k in range(150):
+        pi.heartbeat(0, 0)
+        if k == 100:
+            pi.send(schema.REQUEST, (schema.IMU_INFO,))
+        lift_imu_board.run(board, clock, None, 10)
+        msgs += pi.receive(uart.sim_take())
+    info = [v for m, _s, v in msgs if m == schema.IMU_INFO]
+    assert info and info[0][0] == 0 and info[0][1] == 0
+    assert not [v for m, _s, v in msgs if m == schema.IMU_SAMPLE]
+    assert [v for m, _s, v in msgs if m == schema.IMU_STATUS][-1][3] >= 1  # resets counted
