@@ -58,7 +58,9 @@ def test_the_sets_agree_with_the_development_lock_and_pyproject():
     for extra, lock in (("pi", "requirements-pi.lock"), ("vision", "requirements-vision.lock")):
         pins = {pi_wheels.canonical(n): v for n, v in _lock(lock)}
         assert set(pins) == {pi_wheels.canonical(n) for n in extras[extra]}, extra
-        assert all(dev[n] == v for n, v in pins.items()), "%s pins differ from requirements.lock" % lock
+        assert all(dev[n] == v for n, v in pins.items()), (
+            "%s pins differ from requirements.lock" % lock
+        )
     assert {pi_wheels.canonical(n) for n in extras["dev"]} <= set(dev)
 
 
@@ -107,7 +109,9 @@ def test_install_unit_writes_a_unit_with_its_own_user_into_a_scratch_root(tmp_pa
 def test_systemd_analyze_accepts_the_unit(tmp_path):
     tool = shutil.which("systemd-analyze")
     if tool is None:
-        pytest.skip("systemd-analyze is absent: `apt-get install systemd` (Debian) to run this test")
+        pytest.skip(
+            "systemd-analyze is absent: `apt-get install systemd` (Debian) to run this test"
+        )
     unit = _install_unit(tmp_path)
     r = subprocess.run([tool, "verify", unit], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and r.stderr.strip() == "", r.stderr

@@ -77,7 +77,9 @@ def _python_ok(py, abi):
     if cp in py and cp in abi:
         return True
     # abi3 wheels built for an older CPython 3 work on 3.11.
-    return "abi3" in abi and any(re.fullmatch(r"cp3(\d+)", p) and int(p[3:]) <= PYTHON[1] for p in py)
+    return "abi3" in abi and any(
+        re.fullmatch(r"cp3(\d+)", p) and int(p[3:]) <= PYTHON[1] for p in py
+    )
 
 
 def installs_on_pi(filename):
@@ -160,7 +162,9 @@ def main(argv=None):
     ap.add_argument("--lock", default=LOCK, help="lock file to check (default: %(default)s)")
     ap.add_argument("--record", default=RECORD, help="recorded index answer (default: %(default)s)")
     ap.add_argument("--index", default=INDEX, help="package index (default: %(default)s)")
-    ap.add_argument("--write", action="store_true", help="record the live answer (default: compare)")
+    ap.add_argument(
+        "--write", action="store_true", help="record the live answer (default: compare)"
+    )
     args = ap.parse_args(argv)
     try:
         pins = read_lock(args.lock)
@@ -191,7 +195,9 @@ def main(argv=None):
     except (OSError, ValueError) as e:
         print("pi_wheels: no usable record %s (%s); --write makes one" % (args.record, e))
         return 1
-    if [(w["file"], w["sha256"]) for w in old["wheels"]] != [(w["file"], w["sha256"]) for w in wheels]:
+    if [(w["file"], w["sha256"]) for w in old["wheels"]] != [
+        (w["file"], w["sha256"]) for w in wheels
+    ]:
         print("pi_wheels: the index answer differs from %s: re-record with --write" % args.record)
         return 1
     print("pi_wheels: the index still answers as recorded in %s" % args.record)
