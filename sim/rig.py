@@ -32,8 +32,16 @@ class Robot:
         self.world = World(sc, self.cs, self.rng, self.chassis.motors._pwms)
         self.emu = Bno086(self.ls.imu_int, self.ls.imu_rst, motion=self.world.imu_motion)
         machine.sim_i2c_devices[self.ls.i2c_id] = {self.ls.imu_addr: self.emu}
-        LiftRig(self.ls)
+        self.lift_rig = LiftRig(self.ls)
         self.lift = lift_imu_board.build(machine, self.ls, self.clock)
+
+    def reverse_motor(self, wheel):
+        """Wiring fault: swap the leads of one wheel's motor (0 FL, 1 FR, 2 RL, 3 RR)."""
+        self.world.reversed_motors.add(wheel)
+
+    def unplug_imu(self):
+        """Wiring fault: the BNO086 no longer answers on the I2C bus."""
+        self.lift.imu._i2c.devices.pop(self.ls.imu_addr, None)
 
     def every(self, period_us, fn):
         """Call fn(dt_ms) every period_us of simulated time."""

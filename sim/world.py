@@ -29,6 +29,7 @@ class World:
         self.sc = sc
         self.cs = chassis_s
         self.pwm_pairs = pwm_pairs
+        self.reversed_motors = set()  # wheels whose motor leads are swapped (bring-up faults)
         self.rng = rng
         st = sc["start"]
         self.x, self.y, self.th = float(st["x"]), float(st["y"]), math.radians(st["theta_deg"])
@@ -56,6 +57,8 @@ class World:
         out = []
         for k, (in1, in2) in enumerate(self.pwm_pairs):
             d = (in1.duty_u16() - in2.duty_u16()) / 65535.0
+            if k in self.reversed_motors:
+                d = -d
             out.append(-d if self.cs.motor_invert[k] else d)
         return out
 

@@ -131,6 +131,8 @@ class LiftImuBoard:
             self.test_duty = duty
             self.test_ms = ms
             self._counts_ms = ms + _COUNTS_AFTER_MS
+            left, right = self._counts()
+            self.link.send(schema.LIFT_COUNTS, (left, right, self.duty_out))  # the start
         elif msg_id == schema.LIFT_CMD:
             self.test_ms = 0.0  # a lift command ends a test
             self.lift.command(values[0], values[1])

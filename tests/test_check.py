@@ -1,0 +1,153 @@
+"""Bring-up checks (tools.check) against the simulated robot: real firmware on the simulated machine,
+the world and the BNO086 emulator (host). Wiring faults are made in the simulation; the answers to
+the check's questions come from what the simulated wheels and lift really did."""
+
+import threading
+import time
+
+import pytest
+
+from sim import scenario
+from sim.rig import Robot
+from tools import check
+
+
+class SimTransport:
+    """One board's UART of the simulated robot, on its simulated clock; records what moved."""
+
+    def __init__(self, robot, uart):
+        self.robot = robot
+        self.uart = uart
+        self.moves = []  # (wheel speeds rad/s, lift mm) after each wait
+
+    def write(self, data):
+        self.uart.sim_feed(data)
+
+    def read(self):
+        return self.uart.sim_take()
+
+    def wait(self, s):
+        self.robot.clock.advance_us(int(s * 1e6))
+        self.moves.append((list(self.robot.world.w), self.robot.lift_rig.pos))
+
+    def now(self):
+        return self.robot.now()
+
+
+def observer(transport):
+    """An ask() that answers from the simulation: which wheel turned which way, where the lift went."""
+    state = {"from": 0}
+
+    def ask(_question, wheel):
+        moves = transport.moves[state["from"] :]
+        state["from"] = len(transport.moves)
+        if wheel is None:  # the lift: up first, then down?
+            pos = [m[1] for m in moves]
+            peak = max(pos) - pos[0] if pos else 0.0
+            low = min(pos) - pos[0] if pos else 0.0
+            return "y" if peak > 1.0 else "b" if low < -1.0 else "n"
+        peaks = [max((m[0][i] for m in moves), key=abs, default=0.0) for i in range(4)]
+        turned = max(range(4), key=lambda i: abs(peaks[i]))
+        if abs(peaks[turned]) < 0.5:
+            return "n"
+        if turned != wheel:
+            return "w"
+        return "y" if peaks[wheel] > 0 else "b"
+
+    return ask
+
+
+def _robot():
+    robot = Robot(scenario.load("thesis_static", seed=3))
+    robot.start()
+    return robot
+
+
+def _run(board, fault=None):
+    robot = _robot()
+    if fault:
+        fault(robot)
+    uart = robot.chassis.uart if board == "chassis" else robot.lift.uart
+    t = SimTransport(robot, uart)
+    lines = []
+    rep = check.run_checks(t, board, observer(t), out=lines.append)
+    return rep, "\n".join(lines)
+
+
+def test_a_correctly_wired_chassis_passes_every_check():
+    rep, text = _run("chassis")
+    assert rep.failures() == [], text
+    assert text.count("turns forward") == 4 and "link up" in text and "0 bad here" in text
+
+
+def test_the_check_finds_a_motor_wired_backwards():
+    rep, text = _run("chassis", lambda r: r.reverse_motor(2))
+    fails = rep.failures()
+    assert len(fails) == 1 and fails[0].startswith("wheel RL (rear-left) turns backwards"), text
+    assert '"motor_invert": [0, 0, 1, 0]' in text
+
+
+def test_a_correctly_wired_lift_imu_board_passes_with_product_id_rates_and_counts():
+    rep, text = _run("lift_imu")
+    assert rep.failures() == [], text
+    assert "product id: part 10004563" in text
+    assert "the board measures 400 Hz" in text  # the scenario's IMU rate
+    assert "left encoder counts with the lift" in text and "right encoder counts" in text
+
+
+def test_the_check_finds_a_silent_imu():
+    rep, text = _run("lift_imu", lambda r: r.unplug_imu())
+    fails = rep.failures()
+    assert any("does not answer on I2C" in f for f in fails), text
+    assert any(f.startswith("IMU silent") for f in fails), text
+    assert "SDA 21, SCL 22, INT 4, RST 5" in text
+    assert not any("encoder" in f for f in fails)  # the lift is still fine
+
+
+def test_the_check_finds_a_dead_encoder():
+    def fault(r):
+        r.robot_enc = r.lift.encoders[1]
+        r.lift.encoders[1] = type("Dead", (), {"value": lambda self: 0})()
+
+    rep, text = _run("lift_imu", fault)
+    fails = rep.failures()
+    assert len(fails) == 1 and fails[0].startswith("right encoder does not count"), text
+
+
+def test_the_command_line_over_a_pseudo_terminal(capsys):
+    """python -m tools.check main() on a pty, the simulated board paced by the wall clock."""
+    from sim.transports import PtyPair
+
+    robot = _robot()
+    robot.reverse_motor(1)
+    pty = PtyPair()
+    stop = threading.Event()
+
+    def world():
+        t0 = time.monotonic()
+        while not stop.is_set():
+            target = int((time.monotonic() - t0) * 1e6)
+            while robot.clock.now_us < target:
+                robot.clock.advance_us(min(1000, target - robot.clock.now_us))
+                data = pty.uart.read()
+                if data:
+                    robot.chassis.uart.sim_feed(data)
+                out = robot.chassis.uart.sim_take()
+                if out:
+                    pty.uart.write(out)
+            time.sleep(0.0005)
+
+    th = threading.Thread(target=world, daemon=True)
+    th.start()
+    try:
+        code = check.main(["--board", "chassis", "--port", pty.path, "--answers", "ybyy"])
+    finally:
+        stop.set()
+        th.join(5)
+        pty.close()
+    out = capsys.readouterr().out
+    assert code == 1 and "wheel FR (front-right) turns backwards" in out
+    assert "check chassis: 1 failed" in out
+    assert check.main(["--board", "chassis", "--port", "/nonexistent/tty"]) == 2
+    with pytest.raises(SystemExit):
+        check.main(["--board", "chassis", "--port", "x", "--answers", "yq"])
