@@ -1,0 +1,97 @@
+"""The operator's command line (python -m pi.client) against a real supervisor on pseudo-terminals,
+UDP and TCP, the boards faked at the byte level as in tests/test_supervisor.py (host)."""
+
+import socket
+import threading
+import time
+
+import pytest
+
+from pi import client, names
+from protocol import schema
+from tests.test_supervisor import KEY, _poses, _stream_imu, rig  # noqa: F401 - rig is a fixture
+
+
+def _run(port, *argv):
+    lines = []
+    code = client.main(["--port", str(port), *argv], out=lines.append)
+    return code, "\n".join(lines)
+
+
+def test_every_state_fault_and_rejection_has_words():
+    assert names.missing() == []
+    assert set(names.CHASSIS_STATES) == {0, 1, 2, 3, 4, 5}
+    for code in names.FAULTS:
+        assert names.fault(code) != "unknown fault %d" % code
+    assert names.fault_mask(0) == "none"
+    mask = (1 << schema.F_ESTOP) | (1 << schema.F_LINK_TIMEOUT)
+    assert (
+        names.fault_mask(mask) == "link silent: no valid command within the timeout; e-stop latched"
+    )
+    assert names.chassis_state(99) == "unknown state 99"
+
+
+def test_status_pose_watch_and_commands_in_words(rig, capsys):  # noqa: F811 - the fixture
+    sup, chassis, lift = rig
+    port = sup.api.getsockname()[1]
+    udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    threading.Thread(target=_stream_imu, args=(lift, 3.0), daemon=True).start()
+    time.sleep(0.2)
+
+    def camera():
+        for k in range(60):  # 2 s of camera at 30 Hz
+            _poses(sup, udp, 1, 100 + k)
+            time.sleep(1 / 30)
+
+    cam = threading.Thread(target=camera, daemon=True)
+    cam.start()
+    chassis.link.heartbeat(0, schema.CHASSIS_ESTOP)
+    chassis.link.send(schema.CHASSIS_STATUS, (0, 0, 0, 0, 0, 0, 0, 0, 0, 0, schema.CHASSIS_ESTOP,
+                                              1 << schema.F_ESTOP, 0, 120))  # fmt: skip
+    lift.link.send(schema.FAULT, (schema.F_LIFT_STALL, schema.NODE_LIFT_IMU, 0, 1))
+    _poses(sup, udp, 1, 900, key=b"another-teams-key")
+    time.sleep(0.6)
+    code, text = _run(port, "status")
+    assert code == 0, text
+    assert "e-stopped: latched until a zero velocity is sent" in text
+    assert "faults: e-stop latched" in text
+    assert "lift/IMU board: lift stalled: power cut" in text
+    assert "1 wrong key (another team?)" in text
+    assert "pose: x 1200." in text and "chassis   up, protocol ok" in text
+    code, text = _run(port, "pose")
+    assert code == 0 and text.startswith("pose: x 1200.") and "y 800." in text
+    code, text = _run(port, "watch", "--count", "3", "--hz", "4")
+    rows = text.splitlines()
+    assert code == 0 and len(rows) == 3  # captured output is no terminal: plain lines
+    assert all(r.startswith("pose: x 1200.") for r in rows)
+    rate = float(rows[-1].split("rates: IMU ")[1].split(" Hz")[0])
+    assert rate > 0  # samples keep arriving
+    assert "camera age 0." in rows[-1] and "links: chassis up, lift_imu up" in rows[-1]
+    cam.join()
+    code, text = _run(port, "estop")
+    assert code == 0 and "latched on the board" in text
+    assert _run(port, "lift", "home")[0] == 0 and _run(port, "gripper", "open")[0] == 0
+    time.sleep(0.2)
+    chassis.pump()
+    lift.pump()
+    assert chassis.of(schema.ESTOP)
+    assert (schema.LIFT_HOME, 0.0) in lift.of(schema.LIFT_CMD)
+    assert (schema.SERVO_OPEN, 0.0, 0.0) in lift.of(schema.SERVO_CMD)
+    # Refusals say why, and exit 1; a missing value is caught before anything is sent.
+    code, _text = _run(port, "lift", "height", "5000")
+    assert code == 1 and "within +-3000" in capsys.readouterr().err
+    assert _run(port, "lift", "height")[0] == 1 and "needs a value" in capsys.readouterr().err
+    udp.close()
+
+
+def test_no_supervisor_is_exit_2_with_a_hint(capsys, tmp_path):
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()  # nobody listens there now
+    assert _run(port, "status")[0] == 2
+    assert "is it running?" in capsys.readouterr().err
+    assert client.main(["--config", str(tmp_path / "none.toml"), "status"]) == 2
+    assert "not found" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        client.main(["watch", "--hz", "0"])
