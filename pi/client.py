@@ -205,17 +205,21 @@ class Watch:
         imu_n = st.get("imu_samples", 0)
         cam_n = st.get("camera", {}).get("accepted", 0)
         imu_hz = cam_hz = None
+        age = "-"
         if self.prev is not None and t > self.prev[0]:
             dt = t - self.prev[0]
             imu_hz, cam_hz = (imu_n - self.prev[1]) / dt, (cam_n - self.prev[2]) / dt
             if cam_n > self.prev[2]:
                 self.cam_t = t
-        elif cam_n:
-            self.cam_t = t
+                age = "< %.2f s" % dt  # a pose came since the last refresh
+            elif self.cam_t is not None:
+                age = "%.1f s" % (t - self.cam_t)  # none since then: at least this long
+            else:
+                age = "no pose yet"
         self.prev = (t, imu_n, cam_n)
-        age = st.get("camera", {}).get("age_s")  # the supervisor's own figure when it gives one
-        if age is None and self.cam_t is not None:
-            age = t - self.cam_t
+        given = st.get("camera", {}).get("age_s")  # the supervisor's own figure when it gives one
+        if given is not None:
+            age = "%.2f s" % given
         links = st.get("links", {})
         health = ", ".join("%s %s" % (n, ("up" if ln.get("up") and ln.get("peer_ok") else
                                           "up, no peer" if ln.get("up") else "DOWN") +
@@ -226,11 +230,11 @@ class Watch:
         faults = st.get("faults", [])
         return [
             pose_line(pose),
-            "rates: IMU %s Hz, camera %s Hz; camera age %s s; %d poses rejected, %d gated"
+            "rates: IMU %s Hz, camera %s Hz; camera age %s; %d poses rejected, %d gated"
             % (
                 _f(imu_hz, "%.0f"),
                 _f(cam_hz),
-                _f(age, "%.2f"),
+                age,
                 sum(st.get("camera", {}).get("rejected", {}).values()),
                 st.get("filter", {}).get("gated", 0),
             ),  # fmt: skip

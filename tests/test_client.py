@@ -66,7 +66,7 @@ def test_status_pose_watch_and_commands_in_words(rig, capsys):  # noqa: F811 - t
     assert all(r.startswith("pose: x 1200.") for r in rows)
     rate = float(rows[-1].split("rates: IMU ")[1].split(" Hz")[0])
     assert rate > 0  # samples keep arriving
-    assert "camera age 0." in rows[-1] and "links: chassis up, lift_imu up" in rows[-1]
+    assert "camera age < 0." in rows[-1] and "links: chassis up, lift_imu up" in rows[-1]
     cam.join()
     code, text = _run(port, "estop")
     assert code == 0 and "latched on the board" in text
@@ -82,6 +82,26 @@ def test_status_pose_watch_and_commands_in_words(rig, capsys):  # noqa: F811 - t
     assert code == 1 and "within +-3000" in capsys.readouterr().err
     assert _run(port, "lift", "height")[0] == 1 and "needs a value" in capsys.readouterr().err
     udp.close()
+
+
+def test_watch_rates_and_camera_age_from_successive_replies():
+    w = client.Watch()
+
+    def st(imu, cam):
+        return {"imu_samples": imu, "camera": {"accepted": cam, "rejected": {"bad_mac": 2}},
+                "links": {"chassis": {"up": True, "peer_ok": False}}}  # fmt: skip
+
+    first = w.update(10.0, st(0, 0), None)
+    assert "IMU - Hz" in first[1] and "camera age -" in first[1]
+    assert first[0].startswith("pose: none yet") and "chassis up, no peer" in first[2]
+    assert (
+        "rates: IMU 400 Hz, camera 30.0 Hz; camera age < 0.50 s; 2 poses rejected"
+        in (w.update(10.5, st(200, 15), None)[1])
+    )
+    assert "camera 0.0 Hz; camera age 1.5 s" in w.update(12.0, st(800, 15), None)[1]
+    assert (
+        "camera age 0.07 s" in w.update(12.5, dict(st(1000, 15), camera={"age_s": 0.07}), None)[1]
+    )
 
 
 def test_no_supervisor_is_exit_2_with_a_hint(capsys, tmp_path):
