@@ -9,6 +9,7 @@ config it prints how far the new estimates are from the logged ones.
 """
 
 import argparse
+import importlib.util
 import sys
 
 import numpy as np
@@ -37,14 +38,23 @@ def compare(logged, new):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        prog="python -m pi.replay",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     ap.add_argument("log", help="event log written by the supervisor or the simulator")
     ap.add_argument("--model", choices=models.MODELS, help="estimator to run (default: the log's)")
-    ap.add_argument("--config", help="TOML file whose [filter] or [thesis] section overrides")
-    ap.add_argument("--out", help="write the new estimates as CSV (t, x, y, theta)")
-    ap.add_argument("--plot", help="write a PNG of logged vs replayed trajectories")
+    ap.add_argument(
+        "--config",
+        help="TOML file whose [filter] or [thesis] section overrides (default: the log's settings)",
+    )
+    ap.add_argument("--out", help="write the new estimates as CSV (t, x, y, theta) (default: none)")
+    ap.add_argument("--plot", help="write a PNG of logged vs replayed trajectories (default: none)")
     args = ap.parse_args(argv)
+    if args.plot and importlib.util.find_spec("matplotlib") is None:
+        print("replay: error: --plot needs matplotlib (the development set: `make setup`)",
+              file=sys.stderr)  # fmt: skip
+        return 2
     try:
         log = read_log(args.log)
     except OSError as e:

@@ -2,6 +2,9 @@
 
     python -m pi.tune LOG... [--holdout LOG...] [--model ekf|ekf_thesis] --out tuned.toml
                      [--params cam_delay,accel_noise,cam_sigma_scale,cam_time_sigma] [--plot loss.png]
+                     [--force]
+
+When the holdout's loss or position RMSE gets worse, it says so and writes nothing unless --force.
 
 The criterion is the likelihood of the camera innovations: with the right noise and the right camera
 delay, the filter predicts each camera pose with the spread it claims, so the mean of
@@ -15,6 +18,7 @@ The output file has a [filter] (or [thesis]) section that the supervisor's confi
 """
 
 import argparse
+import importlib.util
 import math
 import os
 import sys
@@ -200,6 +204,32 @@ def write_params(path, model, settings, names, note):
             f.write("%s = %r\n" % (n, float(settings[n])))
 
 
+WORSE = 1.001  # the holdout counts as worse when a figure grows by more than 0.1 %
+
+
+def log_paths(paths, what):
+    """The event logs among paths: ground-truth files (*.truth.csv) are skipped with one note."""
+    truth = [p for p in paths if p.endswith(".truth.csv")]
+    if truth:
+        print("tune: %s: skipped %d ground-truth file(s) (*.truth.csv, the simulator's truth beside "
+              "each log, read with its log); give only logs, e.g. .../logs/run-*[0-9].csv"
+              % (what, len(truth)), file=sys.stderr)  # fmt: skip
+    logs = [p for p in paths if not p.endswith(".truth.csv")]
+    if paths and not logs:
+        raise ValueError("%s: no event logs among the %d files given" % (what, len(paths)))
+    return logs
+
+
+def holdout_worse(before, after):
+    """[why] when the holdout's loss or position RMSE grew (by more than WORSE); [] otherwise."""
+    why = []
+    for k, name, unit in ((0, "loss", " NLL/pose"), (1, "position RMSE", " mm")):
+        b, a = before[k], after[k]
+        if b is not None and a is not None and math.isfinite(b) and a > b + abs(b) * (WORSE - 1):
+            why.append("%s %.2f -> %.2f%s" % (name, b, a, unit))
+    return why
+
+
 def _load(paths):
     out = []
     for p in paths:
@@ -214,11 +244,15 @@ def _load(paths):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        prog="python -m pi.tune",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    ap.add_argument("logs", nargs="+", help="event logs to train on")
-    ap.add_argument("--holdout", nargs="*", default=[], help="logs to report on, not trained on")
-    ap.add_argument("--model", choices=("ekf", "ekf_thesis"), default="ekf")
+    ap.add_argument("logs", nargs="+", help="event logs to train on (*.truth.csv are skipped)")
+    ap.add_argument(
+        "--holdout", nargs="*", default=[], help="logs to report on, not trained on (default: none)"
+    )
+    ap.add_argument("--model", choices=("ekf", "ekf_thesis"), default="ekf", help="(default: ekf)")
     ap.add_argument(
         "--params", help="comma-separated settings to tune (default: the model's usual set)"
     )
@@ -226,13 +260,40 @@ def main(argv=None):
     ap.add_argument(
         "--supervised", action="store_true", help="minimise position RMSE (logs need truth)"
     )
-    ap.add_argument("--maxiter", type=int, default=25)
+    ap.add_argument(
+        "--maxiter",
+        type=int,
+        default=25,
+        help="L-BFGS-B iterations per pass (default: %(default)s)",
+    )
     ap.add_argument("--out", required=True, help="tuned settings (TOML) to write")
-    ap.add_argument("--plot", help="PNG of the loss per evaluation")
+    ap.add_argument("--plot", help="PNG of the loss per evaluation (default: none)")
+    ap.add_argument(
+        "--force", action="store_true", help="write --out even if the holdout got worse"
+    )
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     try:
-        train, hold = _load(args.logs), _load(args.holdout)
+        import scipy.optimize  # noqa: F401 - fail here, with a hint, not after loading the logs
+    except ImportError:
+        print("tune: error: pi.tune needs SciPy, which is in the development set only: "
+              "`make setup` and run .venv/bin/python -m pi.tune", file=sys.stderr)  # fmt: skip
+        return 2
+    if args.plot and importlib.util.find_spec("matplotlib") is None:
+        print("tune: error: --plot needs matplotlib (the development set: `make setup`, then "
+              ".venv/bin/python -m pi.tune)", file=sys.stderr)  # fmt: skip
+        return 2
+    try:
+        train_paths = log_paths(args.logs, "training logs")
+        hold_paths = log_paths(args.holdout, "--holdout")
+        both = sorted(
+            set(map(os.path.abspath, train_paths)) & set(map(os.path.abspath, hold_paths))
+        )
+        if both:
+            raise ValueError("%d log(s) are both trained on and held out, e.g. %s: the holdout "
+                             "must be other runs (python -m sim record puts them in holdout/)"
+                             % (len(both), both[0]))  # fmt: skip
+        train, hold = _load(train_paths), _load(hold_paths)
     except (OSError, ValueError) as e:
         print("tune: error: %s" % e, file=sys.stderr)
         return 2
@@ -273,9 +334,6 @@ def main(argv=None):
     if args.model == "ekf":
         final["gate"] = base.get("gate", 5.0)
         final["reinit_after"] = base.get("reinit_after", 10)
-    write_params(
-        args.out, args.model, final, names, "%d logs, %d evaluations" % (len(train), prob.evals)
-    )
 
     def fmt(v):
         return "-" if v is None else ("%.2f" % v)
@@ -290,9 +348,23 @@ def main(argv=None):
             % (k, fmt(before[k][0]), fmt(after[k][0]), fmt(before[k][1]), fmt(after[k][1]))
         )
     print("\n" + "\n".join("%s: %.4g -> %.4g" % (n, base[n], best[n]) for n in names))
-    print(
-        "tune: wrote %s (%d evaluations, %.1f s)" % (args.out, prob.evals, time.perf_counter() - t0)
-    )
+    worse = holdout_worse(before["holdout"], after["holdout"]) if hold else []
+    if worse:
+        print("tune: WARNING: the holdout got worse (%s): the tuned values fit the training runs "
+              "but not the others" % "; ".join(worse), file=sys.stderr)  # fmt: skip
+    if worse and not args.force:
+        print("tune: %s not written (--force writes it anyway); try more or more varied training "
+              "runs, or fewer --params" % args.out, file=sys.stderr)  # fmt: skip
+        code = 1
+    else:
+        write_params(
+            args.out, args.model, final, names, "%d logs, %d evaluations" % (len(train), prob.evals)
+        )
+        print(
+            "tune: wrote %s (%d evaluations, %.1f s)"
+            % (args.out, prob.evals, time.perf_counter() - t0)
+        )
+        code = 0
     if args.plot:
         import matplotlib
 
@@ -308,7 +380,7 @@ def main(argv=None):
         fig.tight_layout()
         fig.savefig(args.plot, dpi=110)
         print("tune: loss plot %s" % args.plot)
-    return 0
+    return code
 
 
 if __name__ == "__main__":

@@ -14,9 +14,17 @@ import json
 import os
 import sys
 
-import numpy as np
+try:
+    import matplotlib  # noqa: F401 - the plots; checked here so the hint comes first
+    import numpy as np
 
-from sim import report, scenario
+    from sim import report, scenario
+except ModuleNotFoundError as _e:
+    sys.exit(
+        "sim: this Python (%s) has no %s: the simulator needs the development set. Run `make setup`"
+        " once, then `.venv/bin/python -m sim ...` (or `. .venv/bin/activate` first)."
+        % (sys.executable, _e.name)
+    )
 
 OUT = "out"
 
@@ -205,21 +213,31 @@ def cmd_eval(args):
 
 
 def cmd_record(args):
-    """Record the training set for pi.tune: `runs` varied lockstep runs, logs + truth in out."""
+    """Record the training set for pi.tune: varied lockstep runs, logs + truth, in out/train/ and the
+    last --holdout of them in out/holdout/, so one glob per set is right."""
+    if not 0 <= args.holdout < args.runs:
+        print("sim: error: --holdout must be within 0 to --runs - 1", file=sys.stderr)
+        return 2
     os.makedirs(args.out, exist_ok=True)
-    logs = []
+    logs = {"train": [], "holdout": []}
     for k in range(args.runs):
         sc = scenario.load(training_scenario(k, args.seed or 1))
         if args.camera_latency_ms is not None:
             sc["camera"]["latency_ms"] = args.camera_latency_ms
         if args.filter:
             sc["filter"] = json.loads(args.filter)
-        print("record [%d/%d] %s" % (k + 1, args.runs, sc["name"]), flush=True)
-        r = run_one(sc, "lockstep", os.path.join(args.out, sc["name"]), progress=None)
-        logs.append(r["log"])
-    with open(os.path.join(args.out, "logs.txt"), "w") as f:
-        f.write("\n".join(logs) + "\n")
-    print("record: %d logs listed in %s" % (len(logs), os.path.join(args.out, "logs.txt")))
+        part = "holdout" if k >= args.runs - args.holdout else "train"
+        print("record [%d/%d] %s (%s)" % (k + 1, args.runs, sc["name"], part), flush=True)
+        r = run_one(sc, "lockstep", os.path.join(args.out, part, sc["name"]), progress=None)
+        logs[part].append(r["log"])
+    for part, paths in logs.items():
+        with open(os.path.join(args.out, part + ".txt"), "w") as f:
+            f.write("".join(p + "\n" for p in paths))
+    print("record: %d training and %d holdout logs; tune with:" % (len(logs["train"]),
+                                                                  len(logs["holdout"])))  # fmt: skip
+    print("  python -m pi.tune %s --holdout %s --out tuned.toml" % (
+        os.path.join(args.out, "train", "*", "logs", "run-*[0-9].csv"),
+        os.path.join(args.out, "holdout", "*", "logs", "run-*[0-9].csv")))  # fmt: skip
     return 0
 
 
@@ -273,25 +291,39 @@ def main(argv=None):
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="run one scenario")
     r.add_argument("--scenario", required=True, help="a shipped name or a file")
-    r.add_argument("--seed", type=int)
-    r.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
-    r.add_argument("--json")
-    r.add_argument("--plot")
+    r.add_argument("--seed", type=int, help="the run's seed (default: the scenario's)")
+    r.add_argument(
+        "--mode",
+        choices=("lockstep", "realtime"),
+        default="lockstep",
+        help="one process on a simulated clock, or separate processes (default: %(default)s)",
+    )
+    r.add_argument("--json", help="metrics file (default: out/sim/SCENARIO/result.json)")
+    r.add_argument("--plot", help="plot file (default: out/sim/SCENARIO/plot.png)")
     e = sub.add_parser("eval", help="every shipped scenario in lockstep, one table")
     e.add_argument("--scenarios", help="comma-separated names (default: all shipped)")
-    e.add_argument("--seed", type=int)
-    e.add_argument("--out", default=os.path.join(OUT, "eval"))
-    d = sub.add_parser("demo", help="the complex path in realtime mode")
-    d.add_argument("--seed", type=int)
+    e.add_argument("--seed", type=int, help="seed of every run (default: each scenario's)")
+    e.add_argument("--out", default=os.path.join(OUT, "eval"), help="(default: %(default)s)")
+    d = sub.add_parser("demo", help="the complex path in realtime mode (what make demo runs)")
+    d.add_argument("--seed", type=int, help="seed of the runs (default: the scenarios')")
     rec = sub.add_parser("record", help="record a training set for pi.tune (varied lockstep runs)")
-    rec.add_argument("--runs", type=int, default=10)
-    rec.add_argument("--seed", type=int)
-    rec.add_argument("--out", default=os.path.join(OUT, "tune"))
+    rec.add_argument("--runs", type=int, default=10, help="runs in all (default: %(default)s)")
     rec.add_argument(
-        "--camera-latency-ms", type=float, help="true glass-to-glass latency of these runs"
+        "--holdout",
+        type=int,
+        default=2,
+        help="of them, the last N go to OUT/holdout/, the rest to OUT/train/ (default: %(default)s)",
+    )
+    rec.add_argument("--seed", type=int, help="seed of the set (default: 1)")
+    rec.add_argument("--out", default=os.path.join(OUT, "tune"), help="(default: %(default)s)")
+    rec.add_argument(
+        "--camera-latency-ms",
+        type=float,
+        help="true glass-to-glass latency of these runs (default: the scenario's, 150 ms)",
     )
     rec.add_argument(
-        "--filter", help="JSON of [filter] settings the supervisor runs with while recording"
+        "--filter",
+        help="JSON of [filter] settings the supervisor runs with while recording (default: none)",
     )
     sub.add_parser("list", help="the shipped scenarios")
     args = ap.parse_args(argv)

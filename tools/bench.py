@@ -131,10 +131,19 @@ SECTIONS = {"protocol": protocol, "imu": imu, "filter": filters, "vision": visio
 
 def main(argv=None):
     ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        prog="python -m tools.bench",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    ap.add_argument("--only", choices=sorted(SECTIONS), action="append", help="run only these")
-    ap.add_argument("--seconds", type=float, default=1.0, help="time per measurement (s)")
+    ap.add_argument(
+        "--only",
+        choices=sorted(SECTIONS),
+        action="append",
+        help="run only these sections (default: all)",
+    )
+    ap.add_argument(
+        "--seconds", type=float, default=1.0, help="s per measurement (default: %(default)s)"
+    )
     args = ap.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
     for name in args.only or list(SECTIONS):

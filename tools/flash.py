@@ -124,7 +124,9 @@ def flash(board, port, resume=False, mpy_cross=False, config=None, timeout=300):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        prog="python -m tools.flash",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     ap.add_argument("--board", required=True, help="one of: %s" % ", ".join(sorted(BOARDS)))
     ap.add_argument("--port", required=True, help="serial port of the board, e.g. /dev/ttyUSB0")
@@ -132,7 +134,9 @@ def main(argv=None):
         "--resume", action="store_true", help="no reset before or after (virtual board)"
     )
     ap.add_argument("--mpy-cross", action="store_true", help="precompile all but main.py/boot.py")
-    ap.add_argument("--config", help="JSON settings file to install as the board's config")
+    ap.add_argument(
+        "--config", help="JSON settings file to install as the board's config (default: none)"
+    )
     args = ap.parse_args(argv)
     try:
         staged = flash(args.board, args.port, args.resume, args.mpy_cross, args.config)

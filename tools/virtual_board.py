@@ -107,13 +107,15 @@ def mpremote(port, *args, timeout=120):
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
 
 
-def main():
+def main(argv=None):
     ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        prog="python -m tools.virtual_board",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     ap.add_argument("--dir", required=True, help="the board's filesystem folder")
     ap.add_argument("--no-mocks", action="store_true", help="do not put sim/hw on its path")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     with VirtualBoard(args.dir, mocks=not args.no_mocks) as vb:
         print("virtual board on", vb.port, "folder", vb.folder, flush=True)
         try:

@@ -18,6 +18,7 @@ import numpy as np
 from vision_server.lens import Calibration, CalibrationError
 
 IMAGE_EXT = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+DIAGNOSE_AFTER = 3  # views in a row without the board: try the other conventions on one of them
 
 
 class Board:
@@ -51,6 +52,47 @@ class Board:
                 "charuco:SQXxSQY:SQUARE_MM:MARKER_MM:DICT[:legacy]" % spec
             ) from None
         self.spec = spec
+
+    def alternatives(self):
+        """Board specs a user may have meant: the other size convention, the other ChArUco pattern."""
+        parts = self.spec.split(":")
+        cols, rows = (int(v) for v in parts[1].lower().split("x"))
+        sizes = [(cols - 1, rows - 1), (cols + 1, rows + 1)]
+        out = []
+        if self.kind == "chessboard":
+            for c, r in sizes:
+                if c >= 2 and r >= 2:
+                    out.append(":".join([parts[0], "%dx%d" % (c, r)] + parts[2:]))
+            return out
+        legacy = len(parts) > 5 and parts[5] == "legacy"
+        base = parts[:5]
+
+        def spec(c, r, leg):
+            return ":".join([base[0], "%dx%d" % (c, r)] + base[2:] + (["legacy"] if leg else []))
+
+        # Ties go to the first: the other pattern at this size, then other sizes keeping it.
+        out.append(spec(cols, rows, not legacy))
+        for leg in (legacy, not legacy):
+            out += [spec(c, r, leg) for c, r in sizes if c >= 2 and r >= 2]
+        return out
+
+    def diagnose(self, gray):
+        """A hint naming the spec that finds the board in this view where ours does not, or None."""
+        best = None
+        for spec in self.alternatives():
+            found = Board(spec).find(gray)
+            if found is not None and (best is None or len(found[0]) > len(best[1][0])):
+                best = (spec, found)
+        if best is None:
+            return None
+        spec, found = best
+        if self.kind == "chessboard":
+            why = "a chessboard is given by its INNER corners (squares - 1 each way)"
+        else:
+            why = ("a ChArUco board is given by its SQUARES, and boards printed by OpenCV "
+                   "before 4.6 may need ':legacy' (the patterns differ when the rows are even)")  # fmt: skip
+        return ("the board is not found with %r but %r finds %d points: %s"
+                % (self.spec, spec, len(found[0]), why))  # fmt: skip
 
     def find(self, gray):
         """(object points (N, 3), image points (N, 2)) in one view, or None."""
@@ -96,6 +138,7 @@ class Board:
 def load_views(paths, board, progress=None):
     """[(path, obj, img)] of the views where the board was found; image size (w, h)."""
     views, size = [], None
+    misses = 0
     for k, path in enumerate(paths):
         gray = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
         if gray is None:
@@ -123,6 +166,13 @@ def load_views(paths, board, progress=None):
             )
         if found is not None:
             views.append((path, found[0], found[1]))
+        else:
+            misses += 1
+            if misses == DIAGNOSE_AFTER:
+                # A wrong convention fails (nearly) every view: say so now, not once per view.
+                hint = board.diagnose(gray)
+                if hint:
+                    raise CalibrationError(hint)
     return views, size
 
 
@@ -138,7 +188,9 @@ def fit(views, size, model):
     """(Calibration, per-view RMS list) of one lens model; CalibrationError if it cannot be fitted."""
     if len(views) < 3:
         raise CalibrationError(
-            "the board was found in %d views; at least 3 are needed (15-30 is good)" % len(views)
+            "the board was found in %d views; at least 3 are needed (15-30 is good). Check the "
+            "board spec: chessboard:COLSxROWS counts inner corners, charuco:SQXxSQY counts squares "
+            "(':legacy' for boards printed by OpenCV before 4.6)" % len(views)
         )
     obj = [v[1] for v in views]
     img = [v[2] for v in views]
