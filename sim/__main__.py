@@ -158,6 +158,7 @@ def run_one(sc, mode, out_dir, json_path=None, plot_path=None, progress=print):
         stats = camera_from_log(log_path, cam_log, sc)
         result, estimates = report.assemble(sc, truth, log_path, stats, "realtime", wall, t_start)
         result["links"] = status.get("links")
+        result["t_start"] = t_start
         cam_log = [(c[0] - t_start, c[1], c[2], c[3], c[1], c[2], c[3], None) for c in cam_log]
     report.write(result, estimates, truth, cam_log, json_path, plot_path)
     return result
@@ -267,19 +268,70 @@ def cmd_demo(args):
     print("demo 3/3: the thesis' complex path with the learned delay (%.0f ms)" % (delay * 1000))
     sc = scenario.load("thesis_complex", seed=args.seed)
     sc["filter"] = {"cam_delay": delay}
-    result = run_one(
-        sc,
-        "realtime",
-        out_dir,
-        os.path.join(out_dir, "result.json"),
-        os.path.join(out_dir, "plot.png"),
-    )
+    json_path = os.path.join(out_dir, "result.json")
+    load = LoadSampler()
+    try:
+        result = run_one(sc, "realtime", out_dir, json_path, os.path.join(out_dir, "plot.png"))
+    finally:
+        load.stop()
     print_table([result])
+    checks = demo_conditions(result, sc, delay, load)
+    result["conditions"] = [{"ok": ok, "text": text} for ok, text in checks]
+    with open(json_path, "w") as f:
+        json.dump(result, f, indent=1)
+    print("demo: conditions of this run")
+    for ok, text in checks:
+        print("  %s  %s" % ("ok  " if ok else "FAIL", text))
+    bad = [t for ok, t in checks if not ok]
+    if bad:
+        print("demo: NOT REPRESENTATIVE: %d of %d conditions failed (above), so the figures above "
+              "describe this machine's state, not the stack; rerun `make demo` on an idle machine."
+              % (len(bad), len(checks)))  # fmt: skip
+    else:
+        print("demo: representative run: every condition held.")
     print(
         "demo: plot %s, numbers %s, supervisor log %s"
-        % (os.path.join(out_dir, "plot.png"), os.path.join(out_dir, "result.json"), result["log"])
+        % (os.path.join(out_dir, "plot.png"), json_path, result["log"])
     )
     return 0
+
+
+class LoadSampler:
+    """The 1-min load average per core: before (now) and the highest every 2 s until stop()."""
+
+    def __init__(self, period_s=2.0):
+        import threading
+
+        self.cores = os.cpu_count() or 1
+        self.before = os.getloadavg()[0] / self.cores
+        self.peak = self.before
+        self._stop = threading.Event()
+        self._period = period_s
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        while not self._stop.wait(self._period):
+            self.peak = max(self.peak, os.getloadavg()[0] / self.cores)
+
+    def stop(self):
+        self._stop.set()
+        self._thread.join(5)
+
+
+def demo_conditions(result, sc, delay_s, load):
+    """report.conditions() of a realtime result: rates, camera delay vs cam_delay, CPU load."""
+    from sim import realtime
+
+    t0 = result["t_start"]
+    imu_hz, cam_hz, age_ms = report.input_rates(result["log"], t0, t0 + result["duration_s"])
+    measured = {"imu_hz": imu_hz, "camera_hz": cam_hz, "age_ms": age_ms,
+                "latency_ms": result["camera"].get("latency_ms"),
+                "load_before": load.before, "load_max": load.peak}  # fmt: skip
+    expected = {"imu_hz": float(sc["imu"]["rate_hz"]),
+                "camera_hz": min(realtime.FPS_MAX, float(sc["camera"]["fps"])),
+                "cam_delay_ms": delay_s * 1000.0}  # fmt: skip
+    return report.conditions(measured, expected)
 
 
 def main(argv=None):

@@ -22,6 +22,8 @@ import numpy as np
 from sim.scenario import command_at, duration
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+FPS_MAX = 15.0  # Hz: realtime runs render at most this many camera frames per second
+RESOLUTION = [1280, 720]  # px: realtime runs render at this size (a 2-core machine keeps up)
 
 
 # ---- the world process ---------------------------------------------------------------------------
@@ -177,7 +179,7 @@ def run(sc, out_dir, progress=print):
     calib = os.path.join(out_dir, "sim_camera.toml")
     truth_path = os.path.join(out_dir, "truth.npy")
     env = dict(os.environ, PYTHONPATH=ROOT)
-    cam_over = json.dumps({"resolution": [1280, 720], "fps": min(15.0, sc["camera"]["fps"])})
+    cam_over = json.dumps({"resolution": RESOLUTION, "fps": min(FPS_MAX, sc["camera"]["fps"])})
     warm = 4.0  # s before the scenario starts: processes start, the camera finds the table
     world = subprocess.Popen(
         [

@@ -17,6 +17,12 @@ from sim.scenario import duration
 
 ESTIMATORS = ("ekf", "ekf_thesis", "vision_only", "imu_only")
 
+# When a realtime run's figures are the stack's, not the machine's (see conditions()).
+MIN_RATE_FRACTION = 0.85  # IMU samples and camera poses: at least this share of their rates
+MAX_DELAY_ERROR_MS = 40.0  # measured camera delay vs the filter's cam_delay (phone jitter ~30)
+MAX_LOAD_PER_CORE = 1.5  # 1-min load average per core while the run went on (the run itself ~1)
+MAX_LOAD_BEFORE = 0.5  # 1-min load average per core before the run: other work on the machine
+
 
 def assemble(sc, truth, log_path, camera_stats, mode, wall_s, t_start=0.0):
     """The result dict of a run (see the README's list of fields), and each estimator's estimates.
@@ -45,6 +51,49 @@ def assemble(sc, truth, log_path, camera_stats, mode, wall_s, t_start=0.0):
         "log_problems": len(log.problems),
     }
     return result, estimates
+
+
+def input_rates(log_path, t0, t1):
+    """(IMU samples/s, camera poses/s, mean camera age ms) that reached the supervisor in [t0, t1]."""
+    log = read_log(log_path)
+    imu = sum(1 for t, k, _r in log.inputs if k == "imu" and t0 <= t <= t1)
+    cams = [r for t, k, r in log.inputs if k == "cam" and t0 <= t <= t1]
+    span = max(t1 - t0, 1e-9)
+    age = float(np.mean([r[4] for r in cams]) * 1000.0) if cams else None
+    return imu / span, len(cams) / span, age
+
+
+def conditions(measured, expected):
+    """[(ok, text)]: was a realtime run what it should be? measured: imu_hz, camera_hz, latency_ms,
+    age_ms, load_before, load_max (1-min load per core); expected: imu_hz, camera_hz, cam_delay_ms."""
+    out = []
+    for key, what in (("imu_hz", "IMU samples"), ("camera_hz", "camera poses")):
+        got, want = measured.get(key), expected[key]
+        ok = got is not None and got >= MIN_RATE_FRACTION * want
+        out.append((ok, "%s reached the supervisor at %s/s of %.0f/s%s" % (
+            what, "-" if got is None else "%.1f" % got, want,
+            "" if ok else " (below %d %%): processes fell behind" % (100 * MIN_RATE_FRACTION))))  # fmt: skip
+    lat, age = measured.get("latency_ms"), measured.get("age_ms")
+    if lat is None or age is None:
+        out.append((False, "camera delay: not measured (no camera pose matched a frame)"))
+    else:
+        delay = lat - age  # capture to arrival, minus the part the datagram carries itself
+        err = delay - expected["cam_delay_ms"]
+        ok = abs(err) <= MAX_DELAY_ERROR_MS
+        out.append((ok, "camera delay %.0f ms (latency %.0f ms - age %.0f ms) vs the filter's "
+                        "cam_delay %.0f ms: %+.0f ms%s" % (
+                            delay, lat, age, expected["cam_delay_ms"], err,
+                            "" if ok else " (beyond +-%.0f ms): the filter fuses poses at the "
+                            "wrong time" % MAX_DELAY_ERROR_MS)))  # fmt: skip
+    for key, limit, when in (("load_before", MAX_LOAD_BEFORE, "before the run"),
+                             ("load_max", MAX_LOAD_PER_CORE, "during the run")):  # fmt: skip
+        v = measured.get(key)
+        if v is None:
+            continue
+        ok = v <= limit
+        out.append((ok, "CPU load %s: %.2f per core%s" % (
+            when, v, "" if ok else " (above %.1f): the machine was busy with other work" % limit)))  # fmt: skip
+    return out
 
 
 def write(result, estimates, truth, camera_log, json_path=None, plot_path=None):

@@ -169,3 +169,23 @@ def test_every_command_line_has_one_help_style(module, monkeypatch):
     p = _parser(_mains()[module], monkeypatch)
     assert p.prog == "python -m " + module
     assert _undocumented(p, module) == []
+
+
+def test_demo_conditions_say_when_a_run_is_not_representative(two_logs):
+    from sim import report
+
+    expected = {"imu_hz": 400.0, "camera_hz": 15.0, "cam_delay_ms": 155.0}
+    good = {"imu_hz": 399.0, "camera_hz": 14.6, "latency_ms": 170.0, "age_ms": 12.0,
+            "load_before": 0.1, "load_max": 1.1}  # fmt: skip
+    assert all(ok for ok, _t in report.conditions(good, expected))
+    # The loaded run of the issue: camera 341 ms late against a 150 ms delay, frames missed.
+    bad = dict(good, camera_hz=9.0, latency_ms=341.0, load_before=2.5, load_max=7.0)
+    failed = [t for ok, t in report.conditions(bad, expected) if not ok]
+    assert len(failed) == 4 and any("wrong time" in t for t in failed)
+    assert any("busy with other work" in t for t in failed)
+    # Rates from a real log: lockstep runs deliver every IMU sample and camera pose.
+    from pi.eventlog import read_log
+
+    ts = [t for t, _k, _r in read_log(two_logs[1]).inputs]
+    imu_hz, cam_hz, age_ms = report.input_rates(two_logs[1], ts[0], ts[-1])
+    assert 0.95 * 400 < imu_hz < 1.05 * 400 and 20 < cam_hz < 31 and age_ms > 0
