@@ -120,3 +120,13 @@ def test_systemd_analyze_accepts_the_unit(tmp_path):
     bad.write_text(open(unit).read().replace("Restart=always", "Restart=sometimes"))
     r = subprocess.run([tool, "verify", str(bad)], capture_output=True, text=True, timeout=60)
     assert "restart" in r.stderr.lower()
+
+
+def test_the_wiring_picture_is_drawn_from_the_settings():
+    from tools import wiring
+
+    with open(wiring.OUT) as f:
+        assert f.read() == wiring.svg(), "docs/wiring.svg is stale: python -m tools.wiring"
+    text = wiring.svg()
+    assert "GPIO 25 / 26</text>" in text and "GPIO 16</text>" in text  # chassis FL, UART2 RX
+    assert "header pin 7 (GPIO4 TXD3)" in text and "header pin 21 (GPIO9 RXD4)" in text

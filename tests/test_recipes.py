@@ -156,12 +156,12 @@ def _undocumented(parser, where):
 def _mains():
     from pi import client, replay
     from sim import __main__ as sim_cli
-    from tools import bench, check, flash, pi_wheels, virtual_board
+    from tools import bench, check, flash, pi_wheels, virtual_board, wiring
 
     return {"pi.client": client.main, "pi.replay": replay.main, "pi.tune": tune.main,
             "sim": sim_cli.main, "tools.check": check.main, "tools.pi_wheels": pi_wheels.main,
             "tools.flash": flash.main, "tools.virtual_board": virtual_board.main,
-            "tools.bench": bench.main}  # fmt: skip
+            "tools.bench": bench.main, "tools.wiring": wiring.main}  # fmt: skip
 
 
 @pytest.mark.parametrize("module", sorted(_mains()))
