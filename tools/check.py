@@ -221,7 +221,7 @@ def check_imu(sess, rep, defaults):
            "%d sequence gaps, %d resets during the check" % (
                after[4], rate_here, after[1], after[2], resets)  # fmt: skip
     if n == 0 or after[4] == 0:
-        rep.fail("IMU silent: %s; %s" % (text, wiring))
+        rep.fail("IMU silent: %s; %s" % (text[len("IMU: ") :], wiring))
     elif resets:
         rep.fail(text + ": the sensor stops answering (INT line, power, bus)")
     elif rate_here < 0.9 * after[4]:
