@@ -199,6 +199,7 @@ class Watch:
     def __init__(self):
         self.prev = None  # (t, imu samples, camera accepted)
         self.cam_t = None  # when the accepted count last rose
+        self.t_first = None  # the first refresh
 
     def update(self, t, st, pose):
         """Lines for one refresh: pose, rates, camera age, links, faults."""
@@ -214,8 +215,12 @@ class Watch:
                 age = "< %.2f s" % dt  # a pose came since the last refresh
             elif self.cam_t is not None:
                 age = "%.1f s" % (t - self.cam_t)  # none since then: at least this long
+            elif cam_n:
+                age = "> %.1f s" % (t - self.t_first)  # none since watching began
             else:
                 age = "no pose yet"
+        if self.t_first is None:
+            self.t_first = t
         self.prev = (t, imu_n, cam_n)
         given = st.get("camera", {}).get("age_s")  # the supervisor's own figure when it gives one
         if given is not None:

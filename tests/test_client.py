@@ -91,6 +91,9 @@ def test_watch_rates_and_camera_age_from_successive_replies():
         return {"imu_samples": imu, "camera": {"accepted": cam, "rejected": {"bad_mac": 2}},
                 "links": {"chassis": {"up": True, "peer_ok": False}}}  # fmt: skip
 
+    stale = client.Watch()
+    stale.update(1.0, st(0, 7), None)
+    assert "camera age > 2.0 s" in stale.update(3.0, st(800, 7), None)[1]  # 7 poses, none new
     first = w.update(10.0, st(0, 0), None)
     assert "IMU - Hz" in first[1] and "camera age -" in first[1]
     assert first[0].startswith("pose: none yet") and "chassis up, no peer" in first[2]
