@@ -81,6 +81,7 @@ ifeq ($(DESTDIR),)
 endif
 
 install-unit:    ## write the unit, udev rule and config (DESTDIR=scratch root for a dry run)
+	@if [ -z "$(DESTDIR)" ] && [ "$$(id -u)" != 0 ]; then echo "install-unit: writes /etc: run it as root (sudo make install-service), or give DESTDIR=/tmp/root for a dry run" >&2; exit 1; fi
 	install -d $(UNIT_DIR) $(UDEV_DIR) $(dir $(DESTDIR)$(SERVICE_CONFIG))
 	test -f $(DESTDIR)$(SERVICE_CONFIG) || install -m 644 deploy/supervisor.example.toml $(DESTDIR)$(SERVICE_CONFIG)
 	sed -e 's#@ROOT@#$(CURDIR)#g' -e 's#@CONFIG@#$(SERVICE_CONFIG)#g' -e 's#@USER@#$(SERVICE_USER)#g' deploy/holonomic-loc.service > $(UNIT_DIR)/holonomic-loc.service
