@@ -365,10 +365,7 @@ def main(argv=None):
     ask = scripted("y") if args.yes else scripted(args.answers) if args.answers else interactive
     try:
         transport = SerialTransport(args.port, args.baud)
-    except (OSError, ValueError) as e:
-        print("check: cannot open %s: %s" % (args.port, e), file=sys.stderr)
-        return 2
-    except Exception as e:  # noqa: BLE001 - serial.SerialException, without importing serial here
+    except (OSError, ValueError) as e:  # serial.SerialException is an OSError
         print("check: cannot open %s: %s" % (args.port, e), file=sys.stderr)
         return 2
     try:
