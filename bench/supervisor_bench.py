@@ -2,7 +2,8 @@
 
 python -m bench.supervisor_bench              latency: IMU frame on the pty -> pose on the API
 python -m bench.supervisor_bench nosend       the same with a client that only listens
-python -m bench.supervisor_bench hardening    floods, a 1 MB request burst, latency while sending
+python -m bench.supervisor_bench hardening [--nice -10]
+                                              floods, a 1 MB request burst, latency while sending
 
 Latency: an IMU frame written to the lift/IMU pty -> the pose update a subscriber receives (the
 client also sends a pose request every 20 ms, so Nagle/delayed ACK would show).
@@ -188,8 +189,16 @@ def _gaps(times):
     return float(np.max(np.diff(t)) * 1000.0) if len(t) > 1 else float("inf")
 
 
-def _window(boards, api, phase, seconds, camera):
+def _cpu_s(pid):
+    """User + system CPU seconds a process has used (Linux /proc)."""
+    with open("/proc/%d/stat" % pid) as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _window(boards, api, phase, seconds, camera, pid=None):
     """Run phase() for its duration while our camera sends at 30 Hz; the window's figures."""
+    cpu0 = _cpu_s(pid) if pid else None
     st0 = api.status()
     imu0 = boards.imu_sent
     t0 = time.monotonic()
@@ -205,6 +214,7 @@ def _window(boards, api, phase, seconds, camera):
             break
     th.join(30)
     t1 = time.monotonic()
+    cpu = (_cpu_s(pid) - cpu0) / (t1 - t0) * 100.0 if pid else None
     time.sleep(0.2)  # let the last inputs arrive
     st1 = api.status()
     cmds = [t for t, _v in boards.chassis.of(schema.CHASSIS_CMD) if t0 <= t <= t1]
@@ -214,19 +224,21 @@ def _window(boards, api, phase, seconds, camera):
     res.update({"cmd_gap_max_ms": round(_gaps(cmds), 1), "imu_fused": imu, "imu_sent": imu_sent,
                 "own_poses_fused": own, "own_poses_sent": sent,
                 "own_lost_pct": round(100.0 * max(0, sent - own) / max(sent, 1), 2),
-                "window_s": round(t1 - t0, 2)})  # fmt: skip
+                "window_s": round(t1 - t0, 2), "supervisor_cpu_pct": cpu})  # fmt: skip
     return res
 
 
-def hardening():
-    """Rows (name, expected, observed, ok) of the flood, burst and latency figures."""
+def hardening(nice=0):
+    """Rows (name, expected, observed, ok) of the flood, burst and latency figures; nice: the
+    supervisor's scheduling priority (e.g. -10, as root: what a dedicated Pi gives it)."""
     from tools.faults import KEY, MARKER, ROOT, Boards, config_file
 
     tmp = tempfile.mkdtemp(prefix="supharden-")
     boards = Boards()
     cfg, udp_port, api_port = config_file(tmp, boards)
     sup = subprocess.Popen([sys.executable, "-m", "pi.supervisor", "--config", cfg], cwd=ROOT,
-                           stdout=subprocess.DEVNULL)  # fmt: skip
+                           stdout=subprocess.DEVNULL,
+                           preexec_fn=(lambda: os.nice(nice)) if nice else None)  # fmt: skip
     rows = []
     udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     ctr = [0]
@@ -253,12 +265,13 @@ def hardening():
         def ok_row(name, r, extra=""):
             good = (r["cmd_gap_max_ms"] <= 100.0 and r["imu_fused"] >= r["imu_sent"] - 2
                     and r["own_lost_pct"] <= 1.0)  # fmt: skip
-            obs = "cmd gap max %.1f ms, IMU %d/%d, own poses %d/%d (%.2f %% lost)%s" % (
-                r["cmd_gap_max_ms"], r["imu_fused"], r["imu_sent"], r["own_poses_fused"],
-                r["own_poses_sent"], r["own_lost_pct"], extra)  # fmt: skip
+            obs = "cmd gap max %.1f ms, IMU %d/%d, own poses %d/%d (%.2f %% lost), supervisor " \
+                "CPU %.0f %% of a core%s" % (r["cmd_gap_max_ms"], r["imu_fused"], r["imu_sent"],
+                r["own_poses_fused"], r["own_poses_sent"], r["own_lost_pct"],
+                r["supervisor_cpu_pct"], extra)  # fmt: skip
             rows.append((name, "gap <= 100 ms, IMU all, own lost <= 1 %", obs, good))
 
-        r = _window(boards, api, lambda: None, FLOOD_S, camera)
+        r = _window(boards, api, lambda: None, FLOOD_S, camera, sup.pid)
         ok_row("quiet", r)
         for kind in ("forged_mac", "garbage", "replay"):
 
@@ -268,7 +281,7 @@ def hardening():
                                    cwd=ROOT, capture_output=True, text=True, timeout=60)  # fmt: skip
                 return {"flood_sent": int(p.stdout.strip() or 0)}
 
-            r = _window(boards, api, flood, FLOOD_S, camera)
+            r = _window(boards, api, flood, FLOOD_S, camera, sup.pid)
             ok_row("flood_" + kind, r, ", %d datagrams in %.1f s (%.0f/s)" % (
                 r["flood_sent"], FLOOD_S, r["flood_sent"] / FLOOD_S))  # fmt: skip
 
@@ -298,7 +311,7 @@ def hardening():
             s.close()
             return {"burst_answered": drained[0], "burst_s": time.monotonic() - t}
 
-        r = _window(boards, api, burst, 0.5, camera)
+        r = _window(boards, api, burst, 0.5, camera, sup.pid)
         ok_row("burst_1MB", r, ", %d of %d requests answered in %.1f s" % (
             r["burst_answered"], BURST_BYTES // 3, r["burst_s"]))  # fmt: skip
         api.close()
@@ -322,7 +335,8 @@ if __name__ == "__main__":
     elif sys.argv[1:2] == ["hardening"]:
         from tools.faults import _table
 
-        _table([(n, e, o, "PASS" if ok else "FAIL") for n, e, o, ok in hardening()])
+        nice = int(sys.argv[3]) if sys.argv[2:3] == ["--nice"] else 0
+        _table([(n, e, o, "PASS" if ok else "FAIL") for n, e, o, ok in hardening(nice)])
     else:
         print(bench(sending=sys.argv[1:2] != ["nosend"]))
     os._exit(0)
