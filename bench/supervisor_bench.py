@@ -263,7 +263,8 @@ def hardening(nice=0):
             time.sleep(1 / 30)
 
         def ok_row(name, r, extra=""):
-            good = (r["cmd_gap_max_ms"] <= 100.0 and r["imu_fused"] >= r["imu_sent"] - 2
+            # The two IMU counts are read a few ms apart (400 Hz): 5 samples of slack at the edges.
+            good = (r["cmd_gap_max_ms"] <= 100.0 and r["imu_fused"] >= r["imu_sent"] - 5
                     and r["own_lost_pct"] <= 1.0)  # fmt: skip
             obs = "cmd gap max %.1f ms, IMU %d/%d, own poses %d/%d (%.2f %% lost), supervisor " \
                 "CPU %.0f %% of a core%s" % (r["cmd_gap_max_ms"], r["imu_fused"], r["imu_sent"],
@@ -314,6 +315,15 @@ def hardening(nice=0):
         r = _window(boards, api, burst, 0.5, camera, sup.pid)
         ok_row("burst_1MB", r, ", %d of %d requests answered in %.1f s" % (
             r["burst_answered"], BURST_BYTES // 3, r["burst_s"]))  # fmt: skip
+        time.sleep(0.5)
+        st = api.status()
+        c = st["counters"]
+        got = c["imu"] + c["unverified_imu"] + c["foreign_imu"]
+        lost = st["links"]["lift_imu"]["bad_frames"] + st["links"]["lift_imu"]["lost_frames"]
+        rows.append(("imu_total", "every IMU sample that arrived is fused", "%d fused + %d before "
+                     "the first heartbeat of %d sent; link frames bad or lost: %d" % (
+                         c["imu"], c["unverified_imu"], boards.imu_sent, lost),
+                     got >= boards.imu_sent - 2 and c["foreign_imu"] == 0))  # fmt: skip
         api.close()
     finally:
         sup.terminate()
