@@ -196,9 +196,20 @@ def _cpu_s(pid):
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _window(boards, api, phase, seconds, camera, pid=None):
+def _udp_drops(port):
+    """Datagrams the kernel dropped on the UDP socket bound to port (Linux /proc/net/udp)."""
+    with open("/proc/net/udp") as f:
+        for line in f.readlines()[1:]:
+            parts = line.split()
+            if int(parts[1].split(":")[1], 16) == port:
+                return int(parts[-1])
+    return 0
+
+
+def _window(boards, api, phase, seconds, camera, pid=None, udp_port=None):
     """Run phase() for its duration while our camera sends at 30 Hz; the window's figures."""
     cpu0 = _cpu_s(pid) if pid else None
+    drops0 = _udp_drops(udp_port) if udp_port else 0
     st0 = api.status()
     imu0 = boards.imu_sent
     t0 = time.monotonic()
@@ -224,7 +235,8 @@ def _window(boards, api, phase, seconds, camera, pid=None):
     res.update({"cmd_gap_max_ms": round(_gaps(cmds), 1), "imu_fused": imu, "imu_sent": imu_sent,
                 "own_poses_fused": own, "own_poses_sent": sent,
                 "own_lost_pct": round(100.0 * max(0, sent - own) / max(sent, 1), 2),
-                "window_s": round(t1 - t0, 2), "supervisor_cpu_pct": cpu})  # fmt: skip
+                "window_s": round(t1 - t0, 2), "supervisor_cpu_pct": cpu,
+                "kernel_drops": (_udp_drops(udp_port) - drops0) if udp_port else 0})  # fmt: skip
     return res
 
 
@@ -267,12 +279,12 @@ def hardening(nice=0):
             good = (r["cmd_gap_max_ms"] <= 100.0 and r["imu_fused"] >= r["imu_sent"] - 5
                     and r["own_lost_pct"] <= 1.0)  # fmt: skip
             obs = "cmd gap max %.1f ms, IMU %d/%d, own poses %d/%d (%.2f %% lost), supervisor " \
-                "CPU %.0f %% of a core%s" % (r["cmd_gap_max_ms"], r["imu_fused"], r["imu_sent"],
-                r["own_poses_fused"], r["own_poses_sent"], r["own_lost_pct"],
-                r["supervisor_cpu_pct"], extra)  # fmt: skip
+                "CPU %.0f %% of a core, kernel drops %d%s" % (r["cmd_gap_max_ms"], r["imu_fused"],
+                r["imu_sent"], r["own_poses_fused"], r["own_poses_sent"], r["own_lost_pct"],
+                r["supervisor_cpu_pct"], r["kernel_drops"], extra)  # fmt: skip
             rows.append((name, "gap <= 100 ms, IMU all, own lost <= 1 %", obs, good))
 
-        r = _window(boards, api, lambda: None, FLOOD_S, camera, sup.pid)
+        r = _window(boards, api, lambda: None, FLOOD_S, camera, sup.pid, udp_port)
         ok_row("quiet", r)
         for kind in ("forged_mac", "garbage", "replay"):
 
@@ -282,7 +294,7 @@ def hardening(nice=0):
                                    cwd=ROOT, capture_output=True, text=True, timeout=60)  # fmt: skip
                 return {"flood_sent": int(p.stdout.strip() or 0)}
 
-            r = _window(boards, api, flood, FLOOD_S, camera, sup.pid)
+            r = _window(boards, api, flood, FLOOD_S, camera, sup.pid, udp_port)
             ok_row("flood_" + kind, r, ", %d datagrams in %.1f s (%.0f/s)" % (
                 r["flood_sent"], FLOOD_S, r["flood_sent"] / FLOOD_S))  # fmt: skip
 
@@ -312,7 +324,7 @@ def hardening(nice=0):
             s.close()
             return {"burst_answered": drained[0], "burst_s": time.monotonic() - t}
 
-        r = _window(boards, api, burst, 0.5, camera, sup.pid)
+        r = _window(boards, api, burst, 0.5, camera, sup.pid, udp_port)
         ok_row("burst_1MB", r, ", %d of %d requests answered in %.1f s" % (
             r["burst_answered"], BURST_BYTES // 3, r["burst_s"]))  # fmt: skip
         time.sleep(0.5)
