@@ -271,6 +271,12 @@ class PoseValidator:
             return "bad_magic"
         if struct.unpack_from("<I", data, 2)[0] != FINGERPRINT:
             return "fingerprint"
+        # A seen (marker, seq) is refused before the MAC is computed, so a replay flood costs no
+        # more than garbage; nothing is recorded until a datagram passes every check.
+        marker = struct.unpack_from(_PEEK, data, _MARKER_AT)[0]
+        seq = struct.unpack_from(_PEEK_SEQ, data, _SEQ_AT)[0]
+        if self.guard.verdict(marker, seq, now) is not None:
+            return "replayed"
         if self.key:
             if n != PLAIN_SIZE + MAC_SIZE:
                 return "unauthenticated"
@@ -278,10 +284,6 @@ class PoseValidator:
                 return "bad_mac"
         elif n != PLAIN_SIZE:
             return "unexpected_mac"
-        marker = struct.unpack_from(_PEEK, data, _MARKER_AT)[0]
-        seq = struct.unpack_from(_PEEK_SEQ, data, _SEQ_AT)[0]
-        if self.guard.verdict(marker, seq, now) is not None:  # cheap: before decoding
-            return "replayed"
         try:
             values = decode_payload(CAMERA_POSE, data, _HEAD, _BODY)
         except CodecError:
