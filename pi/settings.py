@@ -1,7 +1,7 @@
 """Settings of the filters and the supervisor: one table each, units and bounds (host).
 
-Read from one TOML file (`[filter]`, `[thesis]`, `[supervisor]` sections); a bad value fails at start
-with a message that names the section, the key and the allowed range.
+Read from one TOML file (`[filter]`, `[thesis]`, `[supervisor]`, `[motion]` sections); a bad value fails
+at start with a message that names the section, the key and the allowed range.
 """
 
 import tomllib
@@ -79,7 +79,46 @@ SUPERVISOR = (
     ("speed_limit", 1500.0, 10.0, 30000.0, "mm/s", "API velocities are clamped to this"),
     ("omega_limit", 10.0, 0.1, 30.0, "rad/s", "API yaw rates are clamped to this"),
 )
+MOTION = (
+    # Mirrors of the chassis board's geometry and wheel limit (firmware/chassis_esp32/chassis_settings.py):
+    # the planner shares wheel_max between translation and rotation through the inverse kinematics.
+    ("wheel_radius", 30.0, 5.0, 200.0, "mm", "mecanum wheel radius r (mirror of the chassis')"),
+    ("half_wheelbase", 110.0, 10.0, 1000.0, "mm", "lx (mirror of the chassis')"),
+    ("half_track", 130.0, 10.0, 1000.0, "mm", "ly (mirror of the chassis')"),
+    ("wheel_max", 21.0, 1.0, 200.0, "rad/s", "wheel speed at duty 1 (mirror of the chassis')"),
+    ("wheel_frac", 0.8, 0.1, 1.0, "", "share of wheel_max the plan may use (the rest is feedback's)"),
+    ("accel_frac", 0.6, 0.05, 1.0, "", "share of the chassis ramp (accel_lin, accel_ang) the plan uses"),
+    ("v_max", 1000.0, 10.0, 5000.0, "mm/s", "planned linear speed cap (a request may ask less)"),
+    ("w_max", 3.0, 0.1, 20.0, "rad/s", "planned yaw rate cap (a request may ask less)"),
+    ("a_corner", 600.0, 10.0, 20000.0, "mm/s^2", "path corners: sideways acceleration (corner speed)"),
+    ("blend_mm", 150.0, 0.0, 2000.0, "mm", "path corners are rounded from this far before the waypoint"),
+    ("kp_lin", 6.0, 0.0, 50.0, "1/s", "feedback gain on the position error"),
+    ("kp_ang", 6.0, 0.0, 50.0, "1/s", "feedback gain on the yaw error"),
+    ("fb_max_lin", 150.0, 0.0, 2000.0, "mm/s", "feedback speed clamp"),
+    ("fb_max_ang", 1.0, 0.0, 20.0, "rad/s", "feedback yaw-rate clamp"),
+    ("lead_s", 0.06, 0.0, 0.5, "s", "feedforward taken this far ahead (the wheels' lag behind commands)"),
+    ("approach_s", 0.3, 0.0, 5.0, "s", "the final approach takes over this long before the profile ends"),
+    ("approach_accel", 800.0, 1.0, 20000.0, "mm/s^2", "final approach: speed <= sqrt(2 a d), no overshoot"),
+    ("approach_alpha", 4.0, 0.01, 100.0, "rad/s^2", "final approach: yaw rate <= sqrt(2 alpha e)"),
+    ("stop_s", 0.05, 0.0, 1.0, "s", "final approach: the robot rolls speed x this after a zero command"),
+    ("v_min", 18.0, 0.0, 200.0, "mm/s", "final approach: slowest wheel-rim speed sent (above the dead band)"),
+    ("pos_tol", 2.0, 0.1, 100.0, "mm", "arrived: position error within this"),
+    ("yaw_tol", 0.005, 0.0001, 0.5, "rad", "arrived: yaw error within this"),
+    ("settle_s", 0.15, 0.0, 5.0, "s", "arrived: both tolerances held this long"),
+    ("margin_mm", 180.0, 0.0, 1000.0, "mm", "targets this close to the table edge are refused (robot size)"),
+    ("table_x", 3000.0, 100.0, 20000.0, "mm", "table length along x"),
+    ("table_y", 2000.0, 100.0, 20000.0, "mm", "table width along y"),
+    ("timeout_factor", 2.0, 1.0, 100.0, "", "a motion fails after factor x its profile time + timeout_s"),
+    ("timeout_s", 3.0, 0.0, 600.0, "s", "see timeout_factor (a request's own timeout wins)"),
+    ("track_max", 150.0, 1.0, 10000.0, "mm", "following error beyond this fails the motion (blocked)"),
+    ("link_timeout_s", 0.5, 0.05, 10.0, "s", "no chassis status this long: the link is down, motion fails"),
+    ("max_waypoints", 64, 1, 1000, "", "longest path accepted"),
+)
 # fmt: on
+
+
+def motion_settings(overrides=None):
+    return section(MOTION, overrides, "motion")
 
 
 def supervisor_settings(overrides=None):
