@@ -7,10 +7,14 @@ bot.velocity(0, 150, 0, frame="table")
 print(bot.pose())                   # {'x_mm': ..., 'y_mm': ..., 'theta_rad': ..., 'cov': ..., 'flags': ...}
 for pose in bot.subscribe(50): ...  # pose updates at 50 Hz
 bot.lift("height", 120); bot.gripper("close"); bot.estop()
+bot.goto(1500, 1000, 1.57)          # table frame, mm, mm, rad; closed loop on the fused pose
+print(bot.wait())                   # {'state': 'arrived', 'final_err_mm': 0.8, ...} or failed/cancelled
+bot.path([{"x": 800, "y": 600, "theta": 0}, {"x": 1500, "y": 1000, "theta": 1.57, "v_max": 300}])
 """
 
 import json
 import socket
+import time
 
 
 class ApiError(RuntimeError):
@@ -21,6 +25,7 @@ class Client:
     def __init__(self, host="127.0.0.1", port=5006, timeout=2.0):
         self.sock = socket.create_connection((host, port), timeout=timeout)
         self._buf = b""
+        self._events = {}  # motion id -> its outcome event, kept from lines read in between
 
     def close(self):
         self.sock.close()
@@ -39,6 +44,9 @@ class Client:
         self.sock.sendall((json.dumps(req) + "\n").encode())
         while True:
             reply = self._line()
+            if "event" in reply:
+                self._note(reply)
+                continue  # a motion event in between
             if "pose" in reply and req.get("op") != "pose" and "subscribed_hz" not in reply:
                 continue  # a subscription update in between
             if not reply.get("ok"):
@@ -67,6 +75,43 @@ class Client:
 
     def status(self):
         return self.request(op="status")
+
+    def goto(self, x, y, theta, **limits):
+        """Drive to (x mm, y mm, theta rad) on the table; limits: v_max, w_max, a_max, alpha_max,
+        timeout. Returns the motion's id (the reply also holds profile_time_s)."""
+        return self.request(op="goto", x=x, y=y, theta=theta, **limits)["id"]
+
+    def path(self, waypoints, **limits):
+        """Drive through waypoints [{"x", "y", "theta"[, "v_max"]}, ...] without stopping between."""
+        return self.request(op="path", waypoints=list(waypoints), **limits)["id"]
+
+    def cancel(self):
+        return self.request(op="cancel")
+
+    def _note(self, ev):
+        if ev.get("event") == "motion" and ev.get("state") != "started":
+            self._events[ev["id"]] = ev
+
+    def wait(self, motion_id=None, timeout=60.0, poll_s=0.05):
+        """Block until the motion (default: the latest) ends; its outcome dict (state 'arrived' with
+        final_err_mm and final_yaw_err_rad, 'cancelled' or 'failed' with why). TimeoutError if not."""
+        t_end = time.monotonic() + timeout
+        while time.monotonic() < t_end:
+            m = self.request(op="status")["motion"]
+            last, active = m.get("last"), m.get("active")
+            want = motion_id
+            if want is None:
+                want = active["id"] if active else (last["id"] if last else None)
+            if want is None:
+                raise ValueError("no motion to wait for")
+            if want in self._events:
+                return self._events.pop(want)
+            if last is not None and last["id"] == want:
+                return last
+            if motion_id is None:
+                motion_id = want
+            time.sleep(poll_s)
+        raise TimeoutError("motion %s still running after %.0f s" % (motion_id, timeout))
 
     def subscribe(self, hz=50.0):
         """Yield pose dicts as the supervisor pushes them."""

@@ -20,12 +20,12 @@ import socket
 import sys
 import time
 
-from pi import models
+from pi import models, motion, motion_api
 from pi.ekf import yaw_from_quaternion
 from pi.eventlog import EventLog
 from pi.links import BoardPort, ClockMap
 from pi.runner import feed
-from pi.settings import SettingsError, load_toml, supervisor_settings
+from pi.settings import SettingsError, load_toml, motion_settings, supervisor_settings
 from portable import mecanum
 from protocol import datagram, schema
 from protocol.codec import as_dict
@@ -116,6 +116,11 @@ class Supervisor:
         self._next_cmd = 0.0
         self._next_beat = 0.0
         self._running = True
+        # ---- motion (issue 16): goto/path controller on the output predictor's pose ----
+        self.ms = motion_settings(cfg.get("motion"))
+        self.motion = motion.Controller(self.ms, s.accel_lin, s.accel_ang)
+        self.motion_owner = None  # the client that started the running motion (gets its events)
+        self.seen = {}  # board name -> time (s) of its last message
 
     # ---- the loop --------------------------------------------------------------------------
     def close(self):
@@ -173,6 +178,7 @@ class Supervisor:
     # ---- boards ----------------------------------------------------------------------------
     def _board(self, port, now):
         for msg_id, _seq, v in port.poll(now):
+            self.seen[port.name] = now  # motion (issue 16): link liveness
             if msg_id == schema.IMU_SAMPLE:
                 self._imu(v, now)
             elif msg_id == schema.FAULT:
@@ -238,6 +244,8 @@ class Supervisor:
             dt = 1.0 / s.cmd_hz
             self._next_cmd = now + dt
             vx, vy, wz = self._body_target(now)
+            if self.motion.active is not None:  # motion (issue 16)
+                vx, vy, wz = self._motion_step(now, dt)
             if s.stop_on_imu_loss and self._imu_lost(now) and s.model != "vision_only":
                 vx = vy = wz = 0.0
             if self.chassis.up:
@@ -255,6 +263,7 @@ class Supervisor:
                 self.expected = (0.0, 0.0, 0.0)  # settled: standstill can be declared
             if self.chassis.up:
                 feed(self.filter, "cmd", (now,) + tuple(self.expected), self.log)
+            self._motion_events()  # motion (issue 16)
         for c in self.clients:
             if c.sub_period is not None and now >= c.sub_next:
                 c.sub_next = now + c.sub_period
@@ -333,6 +342,8 @@ class Supervisor:
         """One API request (dict) -> reply (dict). Raises ApiError for a bad one."""
         op = req.get("op")
         s = self.s
+        if op in ("goto", "path", "cancel"):  # motion (issue 16)
+            return self._motion_op(req, now, client)
         if op == "velocity":
             frame = req.get("frame", "body")
             if frame not in ("body", "table"):
@@ -344,14 +355,17 @@ class Supervisor:
             )
             k = min(1.0, s.speed_limit / max(math.hypot(vx, vy), 1e-9))
             wz = max(-s.omega_limit, min(s.omega_limit, wz))
+            self._motion_end_by(op, now)  # motion (issue 16)
             self.target = (frame, vx * k, vy * k, wz)
             self.target_t = now
             return {"ok": True, "expires_s": s.cmd_timeout_s}
         if op == "stop":
+            self._motion_end_by(op, now)  # motion (issue 16)
             self.target = ("body", 0.0, 0.0, 0.0)
             self.target_t = now
             return {"ok": True}
         if op == "estop":
+            self._motion_end_by(op, now)  # motion (issue 16)
             self.target = ("body", 0.0, 0.0, 0.0)
             self.target_t = now
             self.chassis.link.send(schema.ESTOP, (1,))
@@ -390,7 +404,8 @@ class Supervisor:
         if op == "status":
             return self._status(now)
         raise ApiError(
-            "unknown op %r (velocity, stop, estop, lift, gripper, pose, subscribe, status)" % op
+            "unknown op %r (velocity, stop, estop, goto, path, cancel, lift, gripper, pose, subscribe,"
+            " status)" % op
         )
 
     def _pose_reply(self):
@@ -402,10 +417,13 @@ class Supervisor:
             }
         t, x, y, th, cov, flags = self.pose
         cov = [[float(v) for v in row] for row in cov]
-        return {
+        reply = {
             "ok": True,
             "pose": {"t": t, "x_mm": x, "y_mm": y, "theta_rad": th, "cov": cov, "flags": flags},
         }
+        if self.motion.active is not None:  # motion (issue 16): progress with every pose pushed
+            reply["motion"] = self.motion.status(self.clock(), self._pose3())["active"]
+        return reply
 
     def _publish(self, now):
         for c in self.clients:
@@ -429,8 +447,73 @@ class Supervisor:
             "boards": self.status,
             "faults": self.faults[-10:],
             "opponents": {str(k): v for k, v in self.opponents.items()},
+            "motion": self.motion.status(now, self._pose3()),
             "log": self.log_path,
         }  # fmt: skip
+
+    # ---- motion (issue 16) -------------------------------------------------------------------------
+    def _pose3(self):
+        """(x mm, y mm, theta rad) of the robot centre now, or None."""
+        return None if self.pose is None else (self.pose[1], self.pose[2], self.pose[3])
+
+    def _motion_problem(self, now):
+        """Why a motion cannot start or go on now (text), or None."""
+        if not self.chassis.up:
+            return "chassis link down"
+        seen = self.seen.get("chassis")
+        if seen is None or now - seen > self.ms.link_timeout_s:
+            return "chassis link down (silent for %.1f s)" % (now - (seen or 0.0))
+        if self.pose is None:
+            return "lost pose (no estimate yet)"
+        if self._imu_lost(now) and self.s.model != "vision_only":
+            return "lost pose (IMU silent)"
+        flags = self.pose[5]
+        if flags.get("imu_blackout"):
+            return "lost pose (IMU blackout)"
+        if flags.get("degraded"):
+            return "lost pose (degraded: no camera pose for %.1f s)" % self.filter.s.cam_timeout
+        return None
+
+    def _motion_op(self, req, now, client):
+        if req.get("op") == "cancel":
+            res = self.motion.cancel(now, self._pose3())
+            return {"ok": True, "cancelled": None if res is None else res["id"]}
+        try:
+            goal = motion_api.parse(req, self.ms)
+        except motion_api.MotionRequestError as e:
+            raise ApiError(str(e)) from None
+        why = self._motion_problem(now)
+        if why:
+            raise ApiError("cannot start a motion: %s" % why)
+        mid = self.motion.start(now, self._pose3(), goal, self.ramped)
+        self.motion_owner = client
+        m = self.motion.active
+        return {"ok": True, "id": mid, "profile_time_s": m["plan"].duration,
+                "timeout_s": m["timeout"]}  # fmt: skip
+
+    def _motion_end_by(self, op, now):
+        """A velocity or stop request cancels the running motion; an e-stop fails it."""
+        if self.motion.active is not None:
+            outcome = "failed" if op == "estop" else "cancelled"
+            self.motion.finish(now, self._pose3(), outcome, "e-stop" if op == "estop" else op)
+
+    def _motion_step(self, now, dt):
+        why = self._motion_problem(now)
+        if why:
+            self.motion.fail(now, self._pose3(), why)
+            return 0.0, 0.0, 0.0
+        return self.motion.update(now, self._pose3(), dt)
+
+    def _motion_events(self):
+        """Push motion starts and outcomes to subscribers and to the client that asked."""
+        while self.motion.events:
+            ev = self.motion.events.pop(0)
+            for c in list(self.clients):
+                if c.sub_period is not None or c is self.motion_owner:
+                    self._send(c, ev)
+            if ev["state"] not in ("started",):
+                print("supervisor: motion %d %s%s" % (ev["id"], ev["state"],
+                      " (%s)" % ev["why"] if "why" in ev else ""), flush=True)  # fmt: skip
 
 
 def main(argv=None):

@@ -135,9 +135,11 @@ def run_one(sc, mode, out_dir, json_path=None, plot_path=None, progress=print):
     if mode == "lockstep":
         from sim import lockstep
 
-        truth, log_path, camera, wall = lockstep.run(sc, out_dir, progress)
+        truth, log_path, camera, wall, motion = lockstep.run(sc, out_dir, progress)
         save_truth(log_path, truth)
-        result, estimates = report.assemble(sc, truth, log_path, camera.stats(), mode, wall)
+        result, estimates = report.assemble(
+            sc, truth, log_path, camera.stats(), mode, wall, motion=motion
+        )
         cam_log = camera.log
     else:
         from sim import realtime

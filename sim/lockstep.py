@@ -13,19 +13,27 @@ from pi.links import BoardPort
 from pi.supervisor import Supervisor
 from sim.camera import CameraRig
 from sim.rig import Robot
-from sim.scenario import command_at, duration
+from sim.scenario import Program, duration
 
 
 class UartSerial:
-    """The Pi's end of a simulated UART, with the pyserial calls BoardPort uses."""
+    """The Pi's end of a simulated UART, with the pyserial calls BoardPort uses; down(): True while
+    the line is broken (reads, writes and opens fail like a pulled USB adapter)."""
 
-    def __init__(self, uart):
+    def __init__(self, uart, down=None):
         self.uart = uart
+        self.down = down or (lambda: False)
+        if self.down():
+            raise OSError("simulated link down")
 
     def read(self, n=4096):
+        if self.down():
+            raise OSError("simulated link down")
         return self.uart.sim_take()
 
     def write(self, data):
+        if self.down():
+            raise OSError("simulated link down")
         self.uart.sim_feed(data)
         return len(data)
 
@@ -49,18 +57,25 @@ def supervisor_config(sc, log_dir):
     return {
         "supervisor": {"marker_id": rb["marker_id"], "log_dir": log_dir, "log_flush_s": 5.0},
         "filter": filt,
+        "motion": dict(sc["motion"]),
     }
 
 
 def run(sc, out_dir, progress=print):
-    """Run a scenario; returns (truth array, supervisor log path, camera rig, wall seconds)."""
+    """Run a scenario; returns (truth array, supervisor log path, camera rig, wall seconds, the
+    program's motion records)."""
     wall0 = time.perf_counter()
     robot = Robot(sc)
     clock, world, emu = robot.clock, robot.world, robot.emu
     now = robot.now
+    down = sc["links"]["chassis_down"]
+
+    def chassis_down():
+        return any(a <= now() < b for a, b in down)
+
     ports = {
         "chassis": BoardPort(
-            "chassis", "sim", 0, opener=lambda *a, **k: UartSerial(robot.chassis.uart)
+            "chassis", "sim", 0, opener=lambda *a, **k: UartSerial(robot.chassis.uart, chassis_down)
         ),
         "lift_imu": BoardPort(
             "lift_imu", "sim", 0, opener=lambda *a, **k: UartSerial(robot.lift.uart)
@@ -73,11 +88,16 @@ def run(sc, out_dir, progress=print):
     robot.start()
     robot.every(1000, lambda dt: sup.pump(now()))
 
-    def program(_dt):
-        vx, vy, wz = command_at(sc, now())
-        sup.handle({"op": "velocity", "vx": vx, "vy": vy, "wz": wz}, now())
+    def request(req):
+        try:
+            return sup.handle(req, now())
+        except ValueError as e:  # the supervisor's ApiError: what a client would get back
+            return {"ok": False, "error": str(e)}
 
-    robot.every(50000, program)
+    sc["camera"]["blackouts"] = list(sc["camera"]["blackouts"])
+    prog = Program(sc, request, lambda: sup.motion.last,
+                   blind=lambda a, b: sc["camera"]["blackouts"].append([a, b]))  # fmt: skip
+    robot.every(50000, lambda _dt: prog.step(now()))
 
     def shoot(_dt):
         t = now()
@@ -88,19 +108,19 @@ def run(sc, out_dir, progress=print):
     robot.every(int(round(1e6 / sc["camera"]["fps"])), shoot)
     total = duration(sc)
     blackouts = sc["imu"]["blackouts"]
-    step_s = 1.0
+    step_s = 0.25  # the program may end early (motion segments): look every quarter second
     t = 0.0
-    while t < total:
+    while t < total and not prog.done(t):
         dt = min(step_s, total - t)
         for a, _b in blackouts:  # the IMU's INT line stays quiet: the driver resets it
             if t <= a < t + dt:
                 clock.at(int(a * 1e6), emu.inject_stuck)
         clock.advance_us(int(dt * 1e6))
         t += dt
-        if progress:
+        if progress and (int(t) != int(t - dt) or t >= total):
             progress(
                 "  lockstep %s: %4.1f / %.1f s simulated (%.1f s wall)"
                 % (sc["name"], t, total, time.perf_counter() - wall0)
             )
     sup.close()
-    return world.truth_array(), sup.log_path, camera, time.perf_counter() - wall0
+    return world.truth_array(), sup.log_path, camera, time.perf_counter() - wall0, prog.targets

@@ -1,5 +1,7 @@
 """Run figures: position and yaw errors of each estimator against ground truth (host)."""
 
+import math
+
 import numpy as np
 
 from pi.runner import errors
@@ -32,3 +34,47 @@ def error_series(est, truth, every=10):
     est = np.asarray(est).reshape(-1, 4)[::every]
     pos, _yaw = errors(est, truth[:, 0], truth[:, 1:4])
     return est[:, 0], np.maximum(pos, 1e-3)
+
+
+def motion_metrics(records, truth):
+    """Per motion target (sim.scenario.Program records) against the TRUE pose: final_err_mm and
+    final_yaw_err_deg when the supervisor declared the outcome, overshoot_mm (farthest past the target
+    along the last approach direction, until the next segment), time_s (start to entering the
+    tolerances for good, the supervisor's), profile_time_s (the limits' minimum time)."""
+    out = []
+    t = truth[:, 0]
+    for i, r in enumerate(records):
+        tg = r["targets"][-1]
+        ev = r["outcome"] or {}
+        m = {"kind": r["request"]["op"], "target": {"x": tg["x"], "y": tg["y"],
+             "theta_deg": math.degrees(tg["theta"])}, "outcome": ev.get("state"),
+             "why": ev.get("why"), "profile_time_s": r.get("profile_time_s"),
+             "time_s": ev.get("time_s"), "elapsed_s": ev.get("elapsed_s"),
+             "waypoints": len(r["targets"])}  # fmt: skip
+        t_end = r["t_end"] if r["t_end"] is not None else t[-1]
+        t_next = records[i + 1]["t_start"] if i + 1 < len(records) else t[-1]
+        k_end = min(int(np.searchsorted(t, t_end)), len(t) - 1)
+        x, y, th = truth[k_end, 1], truth[k_end, 2], truth[k_end, 3]
+        m["final_err_mm"] = float(math.hypot(x - tg["x"], y - tg["y"]))
+        m["final_yaw_err_deg"] = float(
+            abs(math.degrees(math.remainder(th - tg["theta"], 2 * math.pi)))
+        )
+        # Approach direction: from the previous waypoint (or where this motion began) to the target.
+        before = r["targets"][-2] if len(r["targets"]) > 1 else None
+        k0 = min(int(np.searchsorted(t, r["t_start"])), len(t) - 1)
+        frm = (before["x"], before["y"]) if before else (truth[k0, 1], truth[k0, 2])
+        dx, dy = tg["x"] - frm[0], tg["y"] - frm[1]
+        d = math.hypot(dx, dy)
+        win = (t >= r["t_start"]) & (t <= t_next)
+        if d > 1.0 and win.any():
+            past = (truth[win, 1] - tg["x"]) * dx / d + (truth[win, 2] - tg["y"]) * dy / d
+            m["overshoot_mm"] = float(max(0.0, past.max()))
+        else:
+            m["overshoot_mm"] = 0.0
+        if len(r["targets"]) > 1 and win.any():  # how close the robot passed each inner waypoint
+            miss = [float(np.min(np.hypot(truth[win, 1] - w["x"], truth[win, 2] - w["y"])))
+                    for w in r["targets"][:-1]]  # fmt: skip
+            m["max_waypoint_miss_mm"] = max(miss)
+        m["reached"] = ev.get("state") == "arrived"
+        out.append(m)
+    return out

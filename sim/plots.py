@@ -11,10 +11,13 @@ COLORS = {"truth": "k", "ekf": "tab:blue", "ekf_thesis": "tab:red", "vision_only
           "imu_only": "tab:orange", "camera": "tab:green", "logged": "k", "replayed": "tab:blue"}  # fmt: skip
 
 
-def trajectory_plot(path, estimates, truth=None, camera=None, title=None, errors=None):
+def trajectory_plot(
+    path, estimates, truth=None, camera=None, title=None, errors=None, targets=None
+):
     """Table view of each estimate (dict name -> array t, x, y, ...), truth and camera poses.
 
     errors: optional dict name -> (t, err_mm) for a second panel of error over time.
+    targets: optional motion targets [{"x", "y", "theta_deg"}, ...] (mm, deg), drawn with headings.
     """
     panels = 2 if errors else 1
     fig, axes = plt.subplots(1, panels, figsize=(7.5 * panels, 5.2), squeeze=False)
@@ -26,6 +29,14 @@ def trajectory_plot(path, estimates, truth=None, camera=None, title=None, errors
         ax.plot(
             camera[:, 1], camera[:, 2], ".", color=COLORS["camera"], ms=2.5, label="camera poses"
         )
+    for i, tg in enumerate(targets or []):
+        a = np.radians(tg["theta_deg"])
+        ax.plot(tg["x"], tg["y"], "x", color="tab:purple", ms=9, mew=2, zorder=7,
+                label="motion targets" if i == 0 else None)  # fmt: skip
+        ax.arrow(tg["x"], tg["y"], 80 * np.cos(a), 80 * np.sin(a), color="tab:purple",
+                 width=4, zorder=7)  # fmt: skip
+        ax.annotate(str(i), (tg["x"], tg["y"]), xytext=(6, 6), textcoords="offset points",
+                    color="tab:purple", fontsize=8)  # fmt: skip
     for name, est in estimates.items():
         if len(est):
             ax.plot(est[:, 1], est[:, 2], "-", lw=1.2, color=COLORS.get(name), label=name, zorder=6)

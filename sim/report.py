@@ -11,18 +11,19 @@ import numpy as np
 
 from pi import replay
 from pi.eventlog import read_log
-from sim.metrics import error_series, estimator_metrics
+from sim.metrics import error_series, estimator_metrics, motion_metrics
 from sim.plots import trajectory_plot
 from sim.scenario import duration
 
 ESTIMATORS = ("ekf", "ekf_thesis", "vision_only", "imu_only")
 
 
-def assemble(sc, truth, log_path, camera_stats, mode, wall_s, t_start=0.0):
+def assemble(sc, truth, log_path, camera_stats, mode, wall_s, t_start=0.0, motion=None):
     """The result dict of a run (see the README's list of fields), and each estimator's estimates.
 
     t_start: the log's time of the scenario's start (realtime runs log monotonic time); estimates
     are shifted to scenario time and those before the start dropped. truth is in scenario time.
+    motion: the robot program's motion records (sim.scenario.Program.targets), if any.
     """
     log = read_log(log_path)
     estimates = {"ekf": np.asarray(log.estimates).reshape(-1, 4).copy()}
@@ -44,6 +45,9 @@ def assemble(sc, truth, log_path, camera_stats, mode, wall_s, t_start=0.0):
         "log": log_path,
         "log_problems": len(log.problems),
     }
+    if motion:
+        result["motion"] = {"targets": motion_metrics(motion, truth)}
+        result["duration_s"] = float(truth[-1, 0]) if len(truth) else result["duration_s"]
     return result, estimates
 
 
@@ -65,6 +69,7 @@ def write(result, estimates, truth, camera_log, json_path=None, plot_path=None):
             cam,
             title="%s (%s, seed %d)" % (result["scenario"], result["mode"], result["seed"]),
             errors=errs,
+            targets=[m["target"] for m in result.get("motion", {}).get("targets", [])],
         )
 
 
@@ -110,4 +115,25 @@ def table(results):
                 f(c["latency_ms"]),
             )
         )
+    motion = [r for r in results if r.get("motion")]
+    if motion:
+        lines.append("")
+        lines.append("| scenario | target | x, y mm, yaw deg | outcome | final mm | final yaw deg |"
+                     " overshoot mm | time s | profile s | time / profile |")  # fmt: skip
+        lines.append("|---|---|---|---|---|---|---|---|---|---|")
+        for r in motion:
+            for i, m in enumerate(r["motion"]["targets"]):
+                tg = m["target"]
+                ratio = (m["time_s"] / m["profile_time_s"] if m["time_s"] is not None
+                         and m["profile_time_s"] else None)  # fmt: skip
+                lines.append(
+                    "| %s | %d %s | %.0f, %.0f, %.0f | %s | %s | %s | %s | %s | %s | %s |"
+                    % (r["scenario"], i, m["kind"], tg["x"], tg["y"], tg["theta_deg"],
+                       m["outcome"] if m["outcome"] != "failed" else "failed: %s" % m["why"],
+                       f(m["final_err_mm"]), "-" if m["final_yaw_err_deg"] is None else
+                       "%.2f" % m["final_yaw_err_deg"], f(m["overshoot_mm"]),
+                       "-" if m["time_s"] is None else "%.2f" % m["time_s"],
+                       "-" if m["profile_time_s"] is None else "%.2f" % m["profile_time_s"],
+                       "-" if ratio is None else "%.2f" % ratio)
+                )  # fmt: skip
     return "\n".join(lines)

@@ -6,6 +6,7 @@ A scenario is a JSON or TOML file; every key is optional except segments. See th
 
 import copy
 import json
+import math
 import os
 import tomllib
 
@@ -47,7 +48,14 @@ DEFAULTS = {
     "network": {"delay_ms": 5.0, "jitter_ms": 2.0, "loss": 0.0},
     "robot": {"marker_id": 1, "marker_height_mm": 360.0, "imu_mm": [120.0, 140.0]},
     "filter": {},  # [filter] overrides for the supervisor (cam_delay defaults to the true delay)
+    "motion": {},  # [motion] overrides for the supervisor
+    "links": {"chassis_down": []},  # [[start s, end s], ...] the Pi's chassis UART fails (lockstep)
 }
+
+GOTO_KEYS = ("goto", "timeout", "blind_s", "v_max", "w_max", "a_max", "alpha_max")
+PATH_KEYS = ("path", "timeout", "blind_s", "v_max", "w_max", "a_max", "alpha_max")
+TARGET_KEYS = ("x", "y", "theta_deg", "v_max")
+MOTION_TIMEOUT_S = 20.0  # a motion segment's default timeout
 
 
 class ScenarioError(ValueError):
@@ -61,7 +69,7 @@ def _merge(base, over, where):
             raise ScenarioError(
                 "%s: unknown key %r (known: %s)" % (where, k, ", ".join(sorted(base)))
             )
-        if isinstance(base[k], dict) and k not in ("filter",):
+        if isinstance(base[k], dict) and k not in ("filter", "motion"):
             if not isinstance(v, dict):
                 raise ScenarioError("%s: %r must be a table" % (where, k))
             out[k] = _merge(base[k], v, where + "." + k)
@@ -104,7 +112,11 @@ def load(name_or_path, **overrides):
         sc["name"] = os.path.basename(path).rsplit(".", 1)[0]
     segs = []
     for i, s in enumerate(sc["segments"]):
-        if "stop" in s:
+        if not isinstance(s, dict):
+            raise ScenarioError("%s: segment %d must be a table" % (path, i))
+        if "goto" in s or "path" in s:
+            segs.append(_motion_segment(s, "%s: segment %d" % (path, i)))
+        elif "stop" in s:
             segs.append({"vx": 0.0, "vy": 0.0, "wz_deg": 0.0, "t": float(s["stop"]), "stop": True})
         elif "t" in s:
             unknown = set(s) - {"vx", "vy", "wz_deg", "t"}
@@ -115,7 +127,7 @@ def load(name_or_path, **overrides):
             segs.append({"vx": float(s.get("vx", 0.0)), "vy": float(s.get("vy", 0.0)),
                          "wz_deg": float(s.get("wz_deg", 0.0)), "t": float(s["t"]), "stop": False})  # fmt: skip
         else:
-            raise ScenarioError("%s: segment %d needs t (s) or stop (s)" % (path, i))
+            raise ScenarioError("%s: segment %d needs t (s), stop (s), goto or path" % (path, i))
     if not segs:
         raise ScenarioError("%s: no segments" % path)
     sc["segments"] = segs
@@ -123,8 +135,129 @@ def load(name_or_path, **overrides):
     return sc
 
 
+def _target(d, where):
+    if not isinstance(d, dict):
+        raise ScenarioError("%s: a target is a table {x, y, theta_deg}" % where)
+    unknown = set(d) - set(TARGET_KEYS)
+    if unknown or "x" not in d or "y" not in d:
+        raise ScenarioError("%s: a target needs x, y (mm) and may have theta_deg, v_max; got %s"
+                            % (where, sorted(d)))  # fmt: skip
+    out = {"x": float(d["x"]), "y": float(d["y"]), "theta": math.radians(d.get("theta_deg", 0.0))}
+    if "v_max" in d:
+        out["v_max"] = float(d["v_max"])
+    return out
+
+
+def _motion_segment(s, where):
+    kind = "goto" if "goto" in s else "path"
+    unknown = set(s) - set(GOTO_KEYS if kind == "goto" else PATH_KEYS)
+    if unknown:
+        raise ScenarioError("%s has unknown keys %s" % (where, sorted(unknown)))
+    if kind == "goto":
+        targets = [_target(s["goto"], where)]
+    else:
+        if not isinstance(s["path"], list) or not s["path"]:
+            raise ScenarioError("%s: path must be a list of targets" % where)
+        targets = [_target(w, where) for w in s["path"]]
+    req = {"op": kind}
+    for k in ("v_max", "w_max", "a_max", "alpha_max"):
+        if k in s:
+            req[k] = float(s[k])
+    if kind == "goto":
+        req.update(targets[0])
+    else:
+        req["waypoints"] = targets
+    timeout = float(s.get("timeout", MOTION_TIMEOUT_S))
+    req["timeout"] = timeout
+    mo = {"request": req, "targets": targets, "blind_s": float(s.get("blind_s", 0.0))}
+    return {"vx": 0.0, "vy": 0.0, "wz_deg": 0.0, "t": timeout, "stop": False, "motion": mo}
+
+
+def has_motion(sc):
+    return any("motion" in s for s in sc["segments"])
+
+
 def duration(sc):
+    """Seconds the scenario lasts at most (a motion segment counts its timeout)."""
     return sc["settle_s"] + sum(s["t"] for s in sc["segments"])
+
+
+class Program:
+    """The robot program of a scenario: velocity segments on the clock, motion segments (goto, path)
+    sent once and waited for. request(dict) -> reply dict sends an API request; outcome() -> the
+    supervisor's last motion outcome dict (or None); blind(a, b) blacks the camera out (s), or None.
+    .targets records each motion: request, t_start, profile_time_s, outcome, t_end (scenario s)."""
+
+    TAIL_S = 0.5  # standing still after the last segment
+
+    def __init__(self, sc, request, outcome, blind=None):
+        self.sc, self.request, self.outcome, self.blind = sc, request, outcome, blind
+        self.k = -1
+        self.t_seg = 0.0
+        self.targets = []
+        self.t_done = None
+
+    def done(self, t):
+        return self.t_done is not None and t >= self.t_done + self.TAIL_S
+
+    def _next(self, t):
+        self.k += 1
+        self.t_seg = t
+        if self.k >= len(self.sc["segments"]):
+            self.t_done = t
+
+    def step(self, t):
+        """What the program does at t (s from the scenario's start)."""
+        segs = self.sc["segments"]
+        if self.k < 0:
+            if t >= self.sc["settle_s"]:
+                self._next(t)
+            else:
+                self.request({"op": "velocity", "vx": 0.0, "vy": 0.0, "wz": 0.0})
+                return
+        while self.k < len(segs):
+            seg = segs[self.k]
+            if "motion" in seg:
+                if self._motion(seg["motion"], t):
+                    return
+            elif t - self.t_seg < seg["t"]:
+                self.request({"op": "velocity", "vx": seg["vx"], "vy": seg["vy"],
+                              "wz": math.radians(seg["wz_deg"])})  # fmt: skip
+                return
+            self._next(t)
+        if self.t_done is not None:
+            self.request({"op": "velocity", "vx": 0.0, "vy": 0.0, "wz": 0.0})
+
+    def _motion(self, mo, t):
+        """True while the motion segment goes on."""
+        rec = self.targets[-1] if self.targets and self.targets[-1]["k"] == self.k else None
+        if rec is None:
+            rec = {"k": self.k, "request": mo["request"], "targets": mo["targets"], "t_start": t,
+                   "outcome": None, "t_end": None}  # fmt: skip
+            self.targets.append(rec)
+            try:
+                reply = self.request(dict(mo["request"]))
+            except ValueError as e:
+                reply = {"ok": False, "error": str(e)}
+            if not reply.get("ok"):
+                rec["outcome"] = {"state": "refused", "why": reply.get("error")}
+                rec["t_end"] = t
+                return False
+            rec["id"], rec["profile_time_s"] = reply["id"], reply["profile_time_s"]
+            if mo["blind_s"] > 0 and self.blind is not None:
+                from pi.settings import motion_settings
+
+                t_arr = t + reply["profile_time_s"] + motion_settings(self.sc["motion"]).settle_s
+                self.blind(t_arr - mo["blind_s"], t_arr + 0.2)
+            return True
+        ev = self.outcome()
+        if ev is not None and ev.get("id") == rec["id"]:
+            rec["outcome"], rec["t_end"] = ev, t
+            return False
+        if t - rec["t_start"] > mo["request"]["timeout"] + 2.0:  # the supervisor never answered
+            rec["outcome"], rec["t_end"] = {"state": "lost", "why": "no outcome"}, t
+            return False
+        return True
 
 
 def command_at(sc, t):
