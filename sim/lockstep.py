@@ -95,8 +95,12 @@ def run(sc, out_dir, progress=print):
             return {"ok": False, "error": str(e)}
 
     sc["camera"]["blackouts"] = list(sc["camera"]["blackouts"])
-    prog = Program(sc, request, lambda: sup.motion.last,
-                   blind=lambda a, b: sc["camera"]["blackouts"].append([a, b]))  # fmt: skip
+
+    def blind(a):
+        sc["camera"]["blackouts"].append([a, 1e9])
+        return sc["camera"]["blackouts"][-1]
+
+    prog = Program(sc, request, lambda: sup.motion.last, blind)
     robot.every(50000, lambda _dt: prog.step(now()))
 
     def shoot(_dt):

@@ -185,7 +185,8 @@ def duration(sc):
 class Program:
     """The robot program of a scenario: velocity segments on the clock, motion segments (goto, path)
     sent once and waited for. request(dict) -> reply dict sends an API request; outcome() -> the
-    supervisor's last motion outcome dict (or None); blind(a, b) blacks the camera out (s), or None.
+    supervisor's last motion outcome dict (or None); blind(a) blacks the camera out from a (s) and
+    returns the [start, end] entry to end it (or blind is None).
     .targets records each motion: request, t_start, profile_time_s, outcome, t_end (scenario s)."""
 
     TAIL_S = 0.5  # standing still after the last segment
@@ -247,12 +248,16 @@ class Program:
             if mo["blind_s"] > 0 and self.blind is not None:
                 from pi.settings import motion_settings
 
-                t_arr = t + reply["profile_time_s"] + motion_settings(self.sc["motion"]).settle_s
-                self.blind(t_arr - mo["blind_s"], t_arr + 0.2)
+                # Blind from blind_s before the earliest arrival (the profile time and the settle
+                # time) until the supervisor declares its outcome.
+                settle = motion_settings(self.sc["motion"]).settle_s
+                rec["blind"] = self.blind(t + reply["profile_time_s"] + settle - mo["blind_s"])
             return True
         ev = self.outcome()
         if ev is not None and ev.get("id") == rec["id"]:
             rec["outcome"], rec["t_end"] = ev, t
+            if rec.get("blind") is not None:
+                rec["blind"][1] = t  # the camera sees again once the outcome is out
             return False
         if t - rec["t_start"] > mo["request"]["timeout"] + 2.0:  # the supervisor never answered
             rec["outcome"], rec["t_end"] = {"state": "lost", "why": "no outcome"}, t
