@@ -1,0 +1,77 @@
+"""Closed-loop motion in the lockstep simulator (real firmware, rendered camera, the real supervisor)
+and the motion ops over the real TCP API: targets reached on the TRUE pose, outcomes reported."""
+
+import json
+import math
+
+import pytest
+
+from pi.client import ApiError, Client
+from sim import scenario
+from sim.__main__ import run_one
+from tests.test_supervisor import rig  # noqa: F401 - the pseudo-terminal supervisor fixture
+
+MOTION = [n for n in scenario.names() if n.startswith("motion_")]
+
+
+def _scenario(tmp_path, d):
+    f = tmp_path / "sc.json"
+    f.write_text(json.dumps(d))
+    return scenario.load(str(f))
+
+
+def _assert_done_when(r, final_mm=3.0):
+    for m in r["motion"]["targets"]:
+        assert m["outcome"] == "arrived", m
+        assert m["final_err_mm"] <= final_mm, m
+        assert m["final_yaw_err_deg"] <= 0.5, m
+        assert m["overshoot_mm"] <= 5.0, m
+        assert m["time_s"] <= 1.15 * m["profile_time_s"], m
+
+
+def test_gotos_land_within_3_mm_and_half_a_degree_in_time(tmp_path):
+    sc = _scenario(tmp_path, {"start": {"x": 600, "y": 600, "theta_deg": 0}, "segments": [
+        {"goto": {"x": 1400, "y": 700, "theta_deg": 0}, "timeout": 6},
+        {"goto": {"x": 1300, "y": 1000, "theta_deg": 45}, "timeout": 6}]})  # fmt: skip
+    r = run_one(sc, "lockstep", str(tmp_path / "run"), progress=None)
+    assert len(r["motion"]["targets"]) == 2
+    _assert_done_when(r)
+
+
+def test_a_motion_fails_when_the_chassis_link_drops(tmp_path):
+    sc = _scenario(tmp_path, {"start": {"x": 600, "y": 600, "theta_deg": 0},
+                              "links": {"chassis_down": [[2.0, 2.6]]}, "segments": [
+        {"goto": {"x": 2400, "y": 600, "theta_deg": 0}, "timeout": 6}, {"stop": 0.5}]})  # fmt: skip
+    r = run_one(sc, "lockstep", str(tmp_path / "run"), progress=None)
+    (m,) = r["motion"]["targets"]
+    assert m["outcome"] == "failed" and "chassis link down" in m["why"], m
+    assert 0.9 <= m["elapsed_s"] <= 1.3  # failed at the drop (2.0 s), not at the timeout
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", MOTION)
+def test_each_shipped_motion_scenario_meets_the_targets(name, tmp_path):
+    r = run_one(scenario.load(name), "lockstep", str(tmp_path), progress=None)
+    _assert_done_when(r, final_mm=10.0 if name == "motion_blind" else 3.0)
+
+
+def test_motion_ops_over_the_api_refuse_bad_requests_and_a_motion_without_a_pose(rig):  # noqa: F811
+    sup, _chassis, _lift = rig
+    c = Client("127.0.0.1", sup.api.getsockname()[1])
+    try:
+        for req, words in [
+            ({"x": float("nan"), "y": 500, "theta": 0}, "'x' must be a finite number"),
+            ({"x": 50, "y": 500, "theta": 0}, "outside the table"),
+            ({"x": 1000, "y": 500, "theta": 0, "a_max": -1}, "'a_max' must be > 0"),
+        ]:
+            with pytest.raises(ApiError, match=words):
+                c.request(op="goto", **req)
+        with pytest.raises(ApiError, match="waypoint 0: unknown key q"):
+            c.path([{"x": 1000, "y": 500, "theta": 0, "q": 1}])
+        with pytest.raises(ApiError, match="cannot start a motion: chassis link down"):
+            c.goto(1000, 500, math.pi)
+        assert c.cancel() == {"ok": True, "cancelled": None}
+        st = c.status()["motion"]
+        assert st == {"active": None, "last": None}
+    finally:
+        c.close()
