@@ -468,8 +468,6 @@ class Supervisor:
         if self._imu_lost(now) and self.s.model != "vision_only":
             return "lost pose (IMU silent)"
         flags = self.pose[5]
-        if flags.get("imu_blackout"):
-            return "lost pose (IMU blackout)"
         if flags.get("degraded"):
             return "lost pose (degraded: no camera pose for %.1f s)" % self.filter.s.cam_timeout
         return None

@@ -144,13 +144,17 @@ def run_one(sc, mode, out_dir, json_path=None, plot_path=None, progress=print):
     else:
         from sim import realtime
 
-        truth, log_path, status, cam_log, t_start, wall = realtime.run(sc, out_dir, progress)
+        truth, log_path, status, cam_log, t_start, wall, motion = realtime.run(
+            sc, out_dir, progress
+        )
         save_truth(log_path, truth)
         # Scenario time: the supervisor's and the world's clocks are both monotonic; start at 0.
         truth = truth.copy()
         truth[:, 0] -= t_start
         stats = camera_from_log(log_path, cam_log, sc)
-        result, estimates = report.assemble(sc, truth, log_path, stats, "realtime", wall, t_start)
+        result, estimates = report.assemble(
+            sc, truth, log_path, stats, "realtime", wall, t_start, motion=motion
+        )
         result["links"] = status.get("links")
         cam_log = [(c[0] - t_start, c[1], c[2], c[3], c[1], c[2], c[3], None) for c in cam_log]
     report.write(result, estimates, truth, cam_log, json_path, plot_path)
@@ -263,6 +267,14 @@ def cmd_demo(args):
         "demo: plot %s, numbers %s, supervisor log %s"
         % (os.path.join(out_dir, "plot.png"), os.path.join(out_dir, "result.json"), result["log"])
     )
+    print("\ndemo: closed-loop gotos on the fused pose (the supervisor drives to each target)")
+    sc = scenario.load("motion_demo", seed=args.seed)
+    sc["filter"] = {"cam_delay": delay}
+    d = os.path.join(out_dir, "motion")
+    result = run_one(sc, "realtime", d, os.path.join(d, "result.json"), os.path.join(d, "plot.png"))
+    print_table([result])
+    print("demo: goto plot %s (targets marked), numbers %s" % (os.path.join(d, "plot.png"),
+          os.path.join(d, "result.json")))  # fmt: skip
     return 0
 
 

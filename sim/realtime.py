@@ -11,6 +11,7 @@ robot program        this process, through the supervisor's API (pi.client)
 
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -19,7 +20,7 @@ import time
 
 import numpy as np
 
-from sim.scenario import command_at, duration
+from sim.scenario import Program, duration
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -82,8 +83,10 @@ def world_main(args):
 
     robot.every(int(round(1e6 / sc["camera"]["fps"])), shoot)
     t0_mono = time.monotonic()
-    t_end = t0_mono + args.duration
-    while time.monotonic() < t_end:
+    t_end = [t0_mono + args.duration]
+    # SIGTERM: the robot program is done early (motion segments): stop and write the truth.
+    signal.signal(signal.SIGTERM, lambda *_a: t_end.__setitem__(0, 0.0))
+    while time.monotonic() < t_end[0]:
         target = int((time.monotonic() - t0_mono) * 1e6)
         while clock.now_us < target:
             clock.advance_us(min(1000, target - clock.now_us))
@@ -168,8 +171,9 @@ def _free_port():
 
 
 def run(sc, out_dir, progress=print):
-    """Run a scenario in realtime; returns (truth, supervisor log path, camera stats, camera log, wall s)."""
-    from pi.client import Client
+    """Run a scenario in realtime; returns (truth, supervisor log path, status, camera log, start
+    time, wall s, the program's motion records)."""
+    from pi.client import ApiError, Client
 
     wall0 = time.perf_counter()
     os.makedirs(out_dir, exist_ok=True)
@@ -294,12 +298,19 @@ def run(sc, out_dir, progress=print):
             time.sleep(0.1)
         t_start = time.monotonic()
         next_report = 0.0
+
+        def request(req):
+            try:
+                return client.request(**req)
+            except ApiError as e:
+                return {"ok": False, "error": str(e)}
+
+        prog = Program(sc, request, lambda: client.status()["motion"]["last"])
         while True:
             t = time.monotonic() - t_start
-            if t > total:
+            if t > total or prog.done(t):
                 break
-            vx, vy, wz = command_at(sc, t)
-            client.velocity(vx, vy, wz)
+            prog.step(t)
             if progress and t >= next_report:
                 pose = client.pose()
                 progress(
@@ -318,12 +329,15 @@ def run(sc, out_dir, progress=print):
         status = client.status()
         client.request(op="stop")
         client.close()
+        if t <= total:  # ended early: the world writes its truth on SIGTERM, the supervisor closes
+            for p in procs:
+                p.send_signal(signal.SIGTERM)
         for p in procs:
             p.wait(30)
         truth = np.load(truth_path)
         cam_log = json.load(open(truth_path + ".camera.json"))
         log_path = status["log"]
-        return truth, log_path, status, cam_log, t_start, time.perf_counter() - wall0
+        return truth, log_path, status, cam_log, t_start, time.perf_counter() - wall0, prog.targets
     finally:
         if relay is not None:
             relay.close()
