@@ -66,8 +66,15 @@ def motion_metrics(records, truth):
         dx, dy = tg["x"] - frm[0], tg["y"] - frm[1]
         d = math.hypot(dx, dy)
         win = (t >= r["t_start"]) & (t <= t_next)
-        if d > 1.0 and win.any():
-            past = (truth[win, 1] - tg["x"]) * dx / d + (truth[win, 2] - tg["y"]) * dy / d
+        last = (
+            win.copy()
+        )  # overshoot counts on the last leg: from the closest pass by the waypoint before
+        if before and win.any():
+            k = np.nonzero(win)[0]
+            near = k[np.argmin(np.hypot(truth[k, 1] - before["x"], truth[k, 2] - before["y"]))]
+            last[: near + 1] = False
+        if d > 1.0 and last.any():
+            past = (truth[last, 1] - tg["x"]) * dx / d + (truth[last, 2] - tg["y"]) * dy / d
             m["overshoot_mm"] = float(max(0.0, past.max()))
         else:
             m["overshoot_mm"] = 0.0
