@@ -15,10 +15,12 @@ through the waypoints; a goto is a path of one waypoint. Planning (`plan`):
 
 Tracking (`Controller.update`, at cmd_hz): twist = planned twist lead_s ahead (feedforward) +
 kp x pose error (clamped), in the table frame, turned to the body frame, saturated at wheel_max and
-ramped the way the chassis ramps (what is sent is what the board will do). After the profile the final
-approach drives the remaining error with speed <= sqrt(2 a d) (it can always stop in time: no
-overshoot) and never below v_min at the wheels (the chassis' dead band would stall it). Arrived: the
-position and yaw errors stay within pos_tol and yaw_tol for settle_s.
+ramped the way the chassis ramps (what is sent is what the board will do). From approach_s before the
+profile ends, the final approach drives the remaining error with speed <= min(sqrt(2 a d'), kp d'),
+d' = the error less what the robot will still roll (speed x stop_s), so it can always stop in time (no
+overshoot), and never below v_min at the wheels (the chassis' dead band would stall it). Arrived: the
+position and yaw errors stay within pos_tol and yaw_tol for settle_s. A plan starts from rest: a
+motion that replaces a moving one relies on the feedback while the chassis ramps.
 """
 
 import math
