@@ -3,6 +3,7 @@ and the motion ops over the real TCP API: targets reached on the TRUE pose, outc
 
 import json
 import math
+import os
 
 import pytest
 
@@ -49,6 +50,10 @@ def test_a_motion_fails_when_the_chassis_link_drops(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(
+    not os.environ.get("MOTION_EVAL"),
+    reason="every shipped motion scenario in full takes ~4 min: MOTION_EVAL=1 to run",
+)
 @pytest.mark.parametrize("name", MOTION)
 def test_each_shipped_motion_scenario_meets_the_targets(name, tmp_path):
     r = run_one(scenario.load(name), "lockstep", str(tmp_path), progress=None)

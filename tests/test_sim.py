@@ -28,7 +28,7 @@ def _short(name, seed=None):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", scenario.names())
+@pytest.mark.parametrize("name", [n for n in scenario.names() if not n.startswith("motion_")])
 def test_each_shipped_scenario_runs_and_the_default_filter_wins(name, tmp_path):
     sc = _short(name)
     r = run_one(sc, "lockstep", str(tmp_path), progress=None)
