@@ -82,6 +82,8 @@ def motion_metrics(records, truth):
             miss = [float(np.min(np.hypot(truth[win, 1] - w["x"], truth[win, 2] - w["y"])))
                     for w in r["targets"][:-1]]  # fmt: skip
             m["max_waypoint_miss_mm"] = max(miss)
+            m["inner_waypoints"] = [[w["x"], w["y"], math.degrees(w["theta"])]
+                                    for w in r["targets"][:-1]]  # fmt: skip
         m["reached"] = ev.get("state") == "arrived"
         out.append(m)
     return out

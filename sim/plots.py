@@ -12,12 +12,13 @@ COLORS = {"truth": "k", "ekf": "tab:blue", "ekf_thesis": "tab:red", "vision_only
 
 
 def trajectory_plot(
-    path, estimates, truth=None, camera=None, title=None, errors=None, targets=None
+    path, estimates, truth=None, camera=None, title=None, errors=None, targets=None, waypoints=None
 ):
     """Table view of each estimate (dict name -> array t, x, y, ...), truth and camera poses.
 
     errors: optional dict name -> (t, err_mm) for a second panel of error over time.
-    targets: optional motion targets [{"x", "y", "theta_deg"}, ...] (mm, deg), drawn with headings.
+    targets: optional motion targets [{"x", "y", "theta_deg"}, ...] (mm, deg), drawn with headings;
+    waypoints: optional inner path waypoints [[x, y, theta_deg], ...], drawn smaller.
     """
     panels = 2 if errors else 1
     fig, axes = plt.subplots(1, panels, figsize=(7.5 * panels, 5.2), squeeze=False)
@@ -37,6 +38,10 @@ def trajectory_plot(
                  width=4, zorder=7)  # fmt: skip
         ax.annotate(str(i), (tg["x"], tg["y"]), xytext=(6, 6), textcoords="offset points",
                     color="tab:purple", fontsize=8)  # fmt: skip
+    if waypoints:
+        w = np.array(waypoints).reshape(-1, 3)
+        ax.plot(w[:, 0], w[:, 1], "o", mfc="none", color="tab:purple", ms=7, zorder=7,
+                label="path waypoints")  # fmt: skip
     for name, est in estimates.items():
         if len(est):
             ax.plot(est[:, 1], est[:, 2], "-", lw=1.2, color=COLORS.get(name), label=name, zorder=6)

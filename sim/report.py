@@ -70,6 +70,11 @@ def write(result, estimates, truth, camera_log, json_path=None, plot_path=None):
             title="%s (%s, seed %d)" % (result["scenario"], result["mode"], result["seed"]),
             errors=errs,
             targets=[m["target"] for m in result.get("motion", {}).get("targets", [])],
+            waypoints=[
+                w
+                for m in result.get("motion", {}).get("targets", [])
+                for w in m.get("inner_waypoints", [])
+            ],  # fmt: skip
         )
 
 

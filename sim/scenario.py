@@ -127,7 +127,9 @@ def load(name_or_path, **overrides):
             segs.append({"vx": float(s.get("vx", 0.0)), "vy": float(s.get("vy", 0.0)),
                          "wz_deg": float(s.get("wz_deg", 0.0)), "t": float(s["t"]), "stop": False})  # fmt: skip
         else:
-            raise ScenarioError("%s: segment %d needs t (s) or stop (s), or goto or path" % (path, i))
+            raise ScenarioError(
+                "%s: segment %d needs t (s) or stop (s), or goto or path" % (path, i)
+            )
     if not segs:
         raise ScenarioError("%s: no segments" % path)
     sc["segments"] = segs
