@@ -469,7 +469,7 @@ class Supervisor:
             return "lost pose (IMU silent)"
         flags = self.pose[5]
         if flags.get("degraded"):
-            return "lost pose (degraded: no camera pose for %.1f s)" % self.filter.s.cam_timeout
+            return "lost pose (degraded: no camera pose for too long)"
         return None
 
     def _motion_op(self, req, now, client):
