@@ -80,3 +80,49 @@ def test_motion_ops_over_the_api_refuse_bad_requests_and_a_motion_without_a_pose
         assert st == {"active": None, "last": None}
     finally:
         c.close()
+
+
+def test_a_goto_over_the_api_drives_the_chassis_and_wait_returns_its_outcome(rig):  # noqa: F811
+    import socket
+    import threading
+    import time
+
+    from protocol import schema
+    from tests.test_supervisor import _poses, _stream_imu
+
+    sup, chassis, lift = rig
+    udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    api = Client("127.0.0.1", sup.api.getsockname()[1])
+    stop = threading.Event()
+
+    def camera_and_chassis():  # the camera sees a robot that never moves; the chassis is alive
+        k = 0
+        while not stop.is_set():
+            _poses(sup, udp, 1, 100 + k)
+            if k % 5 == 0:
+                chassis.link.heartbeat(k, 1)
+            k += 1
+            time.sleep(1 / 30)
+
+    threading.Thread(target=_stream_imu, args=(lift, 3.5), daemon=True).start()
+    threading.Thread(target=camera_and_chassis, daemon=True).start()
+    try:
+        time.sleep(1.2)
+        mid = api.goto(1300.0, 800.0, 0.8, v_max=300, timeout=0.8)
+        assert api.status()["motion"]["active"]["id"] == mid
+        out = api.wait(mid, timeout=5.0)
+        assert out["id"] == mid and out["state"] == "failed", out
+        assert out["why"].startswith("timeout") or out["why"].startswith("blocked"), out
+        # The wheels are not on the floor: still ~100 mm short (the commanded-twist prior moved the
+        # estimate a little, the camera held it).
+        assert 60.0 < out["final_err_mm"] < 101.0, out
+        chassis.pump()
+        assert max(v[0] for v in chassis.of(schema.CHASSIS_CMD)) > 50  # it drove toward +x
+        mid2 = api.path([{"x": 1300, "y": 900, "theta": 0.8}], timeout=5.0)
+        api.velocity(0, 0, 0)  # a velocity request cancels the motion
+        out = api.wait(mid2, timeout=5.0)
+        assert out["state"] == "cancelled" and out["why"] == "velocity", out
+    finally:
+        stop.set()
+        api.close()
+        udp.close()
