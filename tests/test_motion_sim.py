@@ -49,6 +49,16 @@ def test_a_motion_fails_when_the_chassis_link_drops(tmp_path):
     assert 0.9 <= m["elapsed_s"] <= 1.3  # failed at the drop (2.0 s), not at the timeout
 
 
+def test_a_motion_stops_and_says_why_when_the_camera_is_lost_for_long(tmp_path):
+    sc = _scenario(tmp_path, {"start": {"x": 600, "y": 600, "theta_deg": 0},
+                              "camera": {"blackouts": [[1.5, 9.0]]}, "segments": [
+        {"goto": {"x": 2400, "y": 900, "theta_deg": 0}, "timeout": 8}, {"stop": 0.3}]})  # fmt: skip
+    r = run_one(sc, "lockstep", str(tmp_path / "run"), progress=None)
+    (m,) = r["motion"]["targets"]
+    assert m["outcome"] == "failed" and m["why"].startswith("lost pose (degraded"), m
+    assert m["elapsed_s"] < 2.5  # about cam_timeout (1 s) + the fusion horizon after the blackout
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(
     not os.environ.get("MOTION_EVAL"),
