@@ -104,7 +104,9 @@ MOTION = (
     ("v_min", 18.0, 0.0, 200.0, "mm/s", "final approach: slowest wheel-rim speed sent (above the dead band)"),
     ("pos_tol", 2.0, 0.1, 100.0, "mm", "arrived: position error within this"),
     ("yaw_tol", 0.005, 0.0001, 0.5, "rad", "arrived: yaw error within this"),
-    ("settle_s", 0.15, 0.0, 5.0, "s", "arrived: both tolerances held this long"),
+    # Longer than the fusion horizon (cam_delay + horizon_margin, 0.25 s): a camera pose of the robot
+    # standing at the target is fused before the arrival is declared (0.15 s left yaw 0.6 deg off).
+    ("settle_s", 0.35, 0.0, 5.0, "s", "arrived: both tolerances held this long"),
     ("margin_mm", 180.0, 0.0, 1000.0, "mm", "targets this close to the table edge are refused (robot size)"),
     ("table_x", 3000.0, 100.0, 20000.0, "mm", "table length along x"),
     ("table_y", 2000.0, 100.0, 20000.0, "mm", "table width along y"),
