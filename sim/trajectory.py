@@ -1,6 +1,7 @@
 """Ground-truth motion and ideal sensor streams for seeded scenarios (host, numpy).
 
-The robot follows twist segments through the chassis' own ramp and saturation (portable.mecanum),
+The robot follows twist segments (or, for Goto segments, pi.motion's controller on the true pose)
+through the chassis' own ramp and saturation (portable.mecanum),
 with wheel slip; the IMU at a corner sees the true specific force at its point (centripetal and
 tangential terms included), plus noise and bias; its yaw has an offset, a drift and noise; the camera
 sees the robot centre with noise, late. Used by the filter tests and by the simulator's lockstep mode.
@@ -18,6 +19,76 @@ class Segment:
 
     def __init__(self, vx=0.0, vy=0.0, wz=0.0, t=1.0):
         self.vx, self.vy, self.wz, self.t = float(vx), float(vy), float(wz), float(t)
+
+
+class Goto:
+    """Drive to (x mm, y mm, theta rad) with pi.motion's controller on the TRUE pose (closed loop),
+    until it arrives or fails; t (s) is its timeout. waypoints: [(x, y, theta), ...] for a path."""
+
+    def __init__(self, x=None, y=None, theta=0.0, t=10.0, waypoints=None):
+        self.waypoints = [tuple(w) for w in waypoints] if waypoints else [(x, y, theta)]
+        self.t = float(t)
+        self.outcome = None  # the controller's outcome dict, once generate() has run
+
+
+def _closed_loop(segments, start, p, dt, side):
+    """Command, ramped and actual twist and pose per step with Goto segments driven by pi.motion at
+    cmd_hz on the true pose (the same chassis ramp, saturation and slip as the open-loop path)."""
+    from pi import motion
+    from pi.settings import motion_settings
+
+    ms = motion_settings({k: p[k] for k in ("wheel_radius", "half_wheelbase", "half_track",
+                                           "wheel_max")})  # fmt: skip
+    geo = (p["wheel_radius"], p["half_wheelbase"], p["half_track"])
+    sl = p["slip"]
+    step = max(1, int(round(p["rate_hz"] / p["cmd_hz"])))
+    n_max = int(round(sum(s.t for s in segments) / dt)) + int(round(0.5 / dt)) + 1
+    cmd, ramped, act, pose = (np.zeros((n_max, 3)) for _ in range(4))
+    pose[0] = start
+    ctl = motion.Controller(ms, p["accel_lin"], p["accel_ang"])
+    seg_i, t_seg, out, c = 0, 0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+    started, t_done, k = False, None, 0
+    for k in range(n_max):
+        t = k * dt
+        if k > 0:  # integrate the pose over the last step (midpoint in yaw)
+            a = act[k - 1]
+            th = pose[k - 1, 2] + 0.5 * a[2] * dt
+            cs, sn = math.cos(th), math.sin(th)
+            pose[k] = (pose[k - 1, 0] + (cs * a[0] - sn * a[1]) * dt,
+                       pose[k - 1, 1] + (sn * a[0] + cs * a[1]) * dt, pose[k - 1, 2] + a[2] * dt)  # fmt: skip
+        while t_done is None:
+            s = segments[seg_i]
+            if isinstance(s, Goto):
+                if not started:
+                    wps = [(w[0], w[1], w[2], None) for w in s.waypoints]
+                    goal = {"kind": "goto" if len(wps) == 1 else "path", "waypoints": wps,
+                            "limits": {}, "timeout": s.t}  # fmt: skip
+                    ctl.start(t, tuple(pose[k]), goal, out)
+                    started = True
+                if ctl.active is not None:
+                    break
+                s.outcome = ctl.last
+            elif t < t_seg + s.t:
+                c = (s.vx, s.vy, s.wz)
+                break
+            seg_i, t_seg, started = seg_i + 1, t, False
+            if seg_i == len(segments):
+                t_done = t
+        if t_done is not None:
+            c = (0.0, 0.0, 0.0)
+            if t >= t_done + 0.5:
+                break
+        elif isinstance(segments[seg_i], Goto) and k % step == 0:
+            c = ctl.update(t, tuple(pose[k]), step * dt)
+        kk = mecanum.saturation_scale(c[0], c[1], c[2], *geo, p["wheel_max"])
+        out = mecanum.ramp(
+            out, (c[0] * kk, c[1] * kk, c[2] * kk), p["accel_lin"], p["accel_ang"], dt
+        )
+        cmd[k], ramped[k] = c, out
+        act[k] = (out[0] * (1 - sl) - side * sl * out[1], out[1] * (1 - sl) + side * sl * out[0],
+                  out[2] * (1 - sl * 0.5))  # fmt: skip
+    n = k + 1
+    return n, cmd[:n], ramped[:n], act[:n], pose[:n]
 
 
 DEFAULTS = {
@@ -54,7 +125,8 @@ def _jr(x, y):
 
 
 def generate(segments, start=(600.0, 600.0, 0.0), seed=0, **over):
-    """Dict of arrays: truth, imu, camera, commands. start = (x mm, y mm, theta rad)."""
+    """Dict of arrays: truth, imu, camera, commands. start = (x mm, y mm, theta rad); segments:
+    Segment (open loop) and Goto (closed loop on the true pose, its outcome set on it)."""
     p = dict(DEFAULTS)
     for k, v in over.items():
         if k not in p:
@@ -62,8 +134,11 @@ def generate(segments, start=(600.0, 600.0, 0.0), seed=0, **over):
         p[k] = v
     rng = np.random.default_rng(seed)
     dt = 1.0 / p["rate_hz"]
-    rx, ry = p["imu_r"]
     side = 1.0 if rng.random() < 0.5 else -1.0
+    if any(isinstance(s, Goto) for s in segments):
+        n, cmd, ramped, act, pose = _closed_loop(segments, start, p, dt, side)
+        t_end = (n - 1) * dt
+        return _sensors(p, rng, dt, n, t_end, cmd, ramped, act, pose)
     t_end = sum(s.t for s in segments)
     n = int(round(t_end / dt)) + 1
     # Commanded twist per step, through the chassis' saturation and ramp.
@@ -99,6 +174,12 @@ def generate(segments, start=(600.0, 600.0, 0.0), seed=0, **over):
         pose[k, 0] = pose[k - 1, 0] + (c * vx - s_ * vy) * dt
         pose[k, 1] = pose[k - 1, 1] + (s_ * vx + c * vy) * dt
         pose[k, 2] = pose[k - 1, 2] + act[k - 1, 2] * dt
+    return _sensors(p, rng, dt, n, t_end, cmd, ramped, act, pose)
+
+
+def _sensors(p, rng, dt, n, t_end, cmd, ramped, act, pose):
+    """IMU, camera and command streams of a run (truth arrays per IMU step)."""
+    rx, ry = p["imu_r"]
     t = np.arange(n) * dt
     # Specific force at the IMU point, body frame: v_dot + om J v + alpha J r - om^2 r.
     vdot = np.gradient(act[:, :2], dt, axis=0)

@@ -201,3 +201,18 @@ def test_good_requests_parse_to_goals_with_their_limits():
     g = motion_api.parse({"op": "path", "timeout": 9, "waypoints": [
         {"x": 1000, "y": 500, "theta": 0, "v_max": 200}, {"x": 1200, "y": 800, "theta": 1}]}, MS)  # fmt: skip
     assert g["waypoints"][0][3] == 200.0 and g["timeout"] == 9.0 and len(g["waypoints"]) == 2
+
+
+def test_goto_segments_of_the_ideal_stream_generator_run_the_controller_closed_loop():
+    from pi import models
+    from pi.runner import run
+    from sim.trajectory import Goto, Segment, events, generate
+
+    segs = [Segment(t=1.0), Goto(1400.0, 900.0, 0.6, t=8.0), Goto(waypoints=[(1800, 900, 0.6),
+            (1900, 1300, 1.5)], t=10.0)]  # fmt: skip
+    d = generate(segs, start=(600.0, 600.0, 0.0), seed=3)
+    assert segs[1].outcome["state"] == "arrived" and segs[2].outcome["state"] == "arrived"
+    x, y, th = d["truth"][-1]
+    assert math.hypot(x - 1900, y - 1300) <= MS.pos_tol and abs(motion.wrap(th - 1.5)) <= MS.yaw_tol
+    est = run(models.make("ekf", {"imu_x": 120.0, "imu_y": 140.0}), events(d))
+    assert math.hypot(est[-1, 1] - x, est[-1, 2] - y) < 5.0  # the streams are consistent with it
