@@ -104,6 +104,7 @@ def _velocity(sup, req, now, client):
     sup.require(sup.chassis)
     k = min(1.0, s.speed_limit / max(math.hypot(vx, vy), 1e-9))
     wz = max(-s.omega_limit, min(s.omega_limit, wz))
+    sup.motion_end_by("velocity", now)  # a velocity cancels a running motion
     sup.target = (frame, vx * k, vy * k, wz)
     sup.target_t = now
     return {"ok": True, "expires_s": s.cmd_timeout_s}
@@ -111,6 +112,7 @@ def _velocity(sup, req, now, client):
 
 def _stop(sup, req, now, client):
     """Always honoured: the target is zero whatever the links (a board without a link stops)."""
+    sup.motion_end_by(req.get("op", "stop"), now)  # stop cancels a motion, estop fails it
     sup.target = ("body", 0.0, 0.0, 0.0)
     sup.target_t = now
     return {"ok": True}
@@ -164,8 +166,14 @@ def _status(sup, req, now, client):
     return sup.status_reply(now)
 
 
+def _motion(sup, req, now, client):
+    """goto, path, cancel: parsed and checked by pi.motion_api, run by the supervisor's controller."""
+    return sup.motion_op(req, now, client)
+
+
 OPS = {"velocity": _velocity, "stop": _stop, "estop": _estop, "lift": _lift, "gripper": _gripper,
-       "pose": _pose, "subscribe": _subscribe, "status": _status}  # fmt: skip
+       "pose": _pose, "subscribe": _subscribe, "status": _status,
+       "goto": _motion, "path": _motion, "cancel": _motion}  # fmt: skip
 
 
 def handle(sup, req, now, client=None):

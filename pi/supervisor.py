@@ -25,14 +25,14 @@ import socket
 import sys
 import time
 
-from pi import api, models
+from pi import api, models, motion, motion_api
 from pi.api import ApiError
 from pi.ekf import yaw_from_quaternion
 from pi.eventlog import EventLog
 from pi.health import Health
 from pi.links import BoardPort, ClockMap
 from pi.runner import feed
-from pi.settings import SettingsError, check_config, load_toml
+from pi.settings import SettingsError, check_config, load_toml, motion_settings
 from portable import mecanum
 from protocol import datagram, schema
 from protocol.codec import as_dict
@@ -142,6 +142,11 @@ class Supervisor:
         self._running = True
         self._foreign = {}  # port name -> True while its board speaks another protocol
         self.health = Health(s, clock())
+        # ---- motion (issue 16): goto/path controller on the output predictor's pose ----
+        self.ms = motion_settings(cfg.get("motion"))
+        self.motion = motion.Controller(self.ms, s.accel_lin, s.accel_ang)
+        self.motion_owner = None  # the client that started the running motion (gets its events)
+        self.seen = {}  # board name -> time (s) of its last message
 
     # ---- the loop --------------------------------------------------------------------------
     def close(self):
@@ -230,6 +235,7 @@ class Supervisor:
                 if msg_id == schema.IMU_SAMPLE:
                     self.counters["foreign_imu" if foreign else "unverified_imu"] += 1
                 continue
+            self.seen[port.name] = now  # motion (issue 16): link liveness
             if msg_id == schema.IMU_SAMPLE:
                 self._imu(v, now)
             elif msg_id == schema.FAULT:
@@ -320,6 +326,8 @@ class Supervisor:
             dt = 1.0 / s.cmd_hz
             self._next_cmd = now + dt
             vx, vy, wz = self._body_target(now)
+            if self.motion.active is not None:  # motion (issue 16)
+                vx, vy, wz = self._motion_step(now, dt)
             if s.stop_on_imu_loss and self._imu_lost(now) and models.get(s.model).uses_imu:
                 vx = vy = wz = 0.0
             if self.usable(self.chassis) is None:
@@ -337,6 +345,7 @@ class Supervisor:
                 self.expected = (0.0, 0.0, 0.0)  # settled: standstill can be declared
             if self.chassis.up:
                 feed(self.filter, "cmd", (now,) + tuple(self.expected), self.log)
+            self._motion_events()  # motion (issue 16)
         for c in list(self.clients):
             if c.sub_period is not None and now >= c.sub_next:
                 c.sub_next = now + c.sub_period
@@ -460,7 +469,10 @@ class Supervisor:
         pose = {"t": t, "x_mm": x, "y_mm": y, "theta_rad": th, "cov": cov, "flags": flags,
                 "age_s": now - t}  # fmt: skip
         pose.update(ages)
-        return {"ok": True, "pose": pose, **ages}
+        reply = {"ok": True, "pose": pose, **ages}
+        if self.motion.active is not None:  # motion (issue 16): progress with every pose pushed
+            reply["motion"] = self.motion.status(self.clock(), self._pose3())["active"]
+        return reply
 
     def _publish(self, now):
         for c in list(self.clients):
@@ -492,6 +504,7 @@ class Supervisor:
                            "code": c, "name": api.FAULT_NAMES.get(c, "unknown"), "detail": d}
                           for t, n, c, d in self.faults[-10:]],
             "opponents": {str(k): v for k, v in self.opponents.items()},
+            "motion": self.motion.status(now, self._pose3()),
             "log": self.log_path,
             "health": {"ok": not h.active, "warnings": dict(h.active), "imu_hz": h.imu_hz,
                        "imu_age_s": self.imu_age(now), "imu_stale": self._imu_lost(now),
@@ -499,6 +512,68 @@ class Supervisor:
             "counters": dict(self.counters),
             "clients": len(self.clients),
         }  # fmt: skip
+
+    # ---- motion (issue 16) -------------------------------------------------------------------------
+    def _pose3(self):
+        """(x mm, y mm, theta rad) of the robot centre now, or None."""
+        return None if self.pose is None else (self.pose[1], self.pose[2], self.pose[3])
+
+    def _motion_problem(self, now):
+        """Why a motion cannot start or go on now (text), or None."""
+        if not self.chassis.up:
+            return "chassis link down"
+        seen = self.seen.get("chassis")
+        if seen is None or now - seen > self.ms.link_timeout_s:
+            return "chassis link down (silent for %.1f s)" % (now - (seen or 0.0))
+        if self.pose is None:
+            return "lost pose (no estimate yet)"
+        if self._imu_lost(now) and models.get(self.s.model).uses_imu:
+            return "lost pose (IMU silent)"
+        flags = self.pose[5]
+        if flags.get("degraded"):
+            return "lost pose (degraded: no camera pose for too long)"
+        return None
+
+    def motion_op(self, req, now, client):
+        if req.get("op") == "cancel":
+            res = self.motion.cancel(now, self._pose3())
+            return {"ok": True, "cancelled": None if res is None else res["id"]}
+        try:
+            goal = motion_api.parse(req, self.ms)
+        except motion_api.MotionRequestError as e:
+            raise ApiError(str(e)) from None
+        why = self._motion_problem(now)
+        if why:
+            raise ApiError("cannot start a motion: %s" % why)
+        mid = self.motion.start(now, self._pose3(), goal, self.ramped)
+        self.motion_owner = client
+        m = self.motion.active
+        return {"ok": True, "id": mid, "profile_time_s": m["plan"].duration,
+                "timeout_s": m["timeout"]}  # fmt: skip
+
+    def motion_end_by(self, op, now):
+        """A velocity or stop request cancels the running motion; an e-stop fails it."""
+        if self.motion.active is not None:
+            outcome = "failed" if op == "estop" else "cancelled"
+            self.motion.finish(now, self._pose3(), outcome, "e-stop" if op == "estop" else op)
+
+    def _motion_step(self, now, dt):
+        why = self._motion_problem(now)
+        if why:
+            self.motion.fail(now, self._pose3(), why)
+            return 0.0, 0.0, 0.0
+        return self.motion.update(now, self._pose3(), dt)
+
+    def _motion_events(self):
+        """Push motion starts and outcomes to subscribers and to the client that asked."""
+        while self.motion.events:
+            ev = self.motion.events.pop(0)
+            for c in list(self.clients):
+                if c.sub_period is not None or c is self.motion_owner:
+                    self._send(c, ev)
+            if ev["state"] not in ("started",):
+                print("supervisor: motion %d %s%s" % (ev["id"], ev["state"],
+                      " (%s)" % ev["why"] if "why" in ev else ""), flush=True)  # fmt: skip
 
 
 def main(argv=None):

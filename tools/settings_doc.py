@@ -26,6 +26,7 @@ TABLES = (
     ("pi/settings.py", "FILTER"),
     ("pi/settings.py", "THESIS"),
     ("pi/settings.py", "SUPERVISOR"),
+    ("pi/settings.py", "MOTION"),
 )
 
 
