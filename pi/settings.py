@@ -81,7 +81,6 @@ SUPERVISOR = (
     ("heartbeat_hz", 5.0, 1.0, 50.0, "Hz", "heartbeats to the boards"),
     ("reopen_s", 1.0, 0.1, 60.0, "s", "retry period for a missing serial port"),
     ("stop_on_imu_loss", 1, 0, 1, "0/1", "1: hold the robot still while the IMU stream is gone"),
-    ("imu_lost_s", 0.2, 0.01, 5.0, "s", "no IMU sample this long: the IMU stream is gone"),
     ("accel_lin", 1500.0, 10.0, 20000.0, "mm/s^2", "the chassis' ramp (mirror of its setting)"),
     ("accel_ang", 8.0, 0.1, 100.0, "rad/s^2", "the chassis' angular ramp"),
     ("motor_lag_s", 0.06, 0.0, 1.0, "s", "time constant of the wheels behind the ramp (motor + link)"),

@@ -38,3 +38,13 @@ def test_relative_links_in_docs_resolve():
     for doc in [ROOT / "README.md"] + sorted((ROOT / "docs").glob("*.md")):
         for target, _anchor in link.findall(doc.read_text()):
             assert (doc.parent / target).exists(), "%s links to missing %s" % (doc.name, target)
+
+
+def test_no_settings_table_names_a_setting_twice():
+    for path, name in settings_doc.TABLES:
+        names = [row[0] for row in settings_doc.load_table(path, name)]
+        assert len(names) == len(set(names)), "%s:%s repeats %s" % (
+            path,
+            name,
+            sorted({n for n in names if names.count(n) > 1}),
+        )
