@@ -278,11 +278,10 @@ class Ekf(Filter):
         if yaw is None:
             return
         self._yaw = yaw
-        y, H, R = M.imu_yaw(self.x, yaw, self.s.imu_yaw_noise)
-        self._update_scalar(y[0], H[0], R[0, 0])
+        self._measure_scalar(M.imu_yaw, (yaw, self.s.imu_yaw_noise))
         if self._standstill(t):
             s = self.s
-            self._update(*M.zero_velocity(self.x, s.zupt_sigma, s.zupt_omega_sigma))
+            self._measure(M.zero_velocity, (s.zupt_sigma, s.zupt_omega_sigma))
         self._check()
 
     def _commands_until(self, t):
@@ -321,6 +320,25 @@ class Ekf(Filter):
         if dt != self._q_dt:  # steps mostly repeat one dt: build Q only when it changes
             self._q, self._q_dt = M.process_noise(dt, self.s), dt
         self.P = F @ self.P @ F.T + self._q
+
+    # ---- measurement hooks: the EKF's linearised math (pi/ukf.py replaces these four) ----------
+    def _measure(self, fn, args):
+        """Fuse measurement fn(x, *args) -> (residual, H, R) of pi/ekf_model.py."""
+        self._update(*fn(self.x, *args))
+
+    def _measure_scalar(self, fn, args):
+        """Fuse a one-row measurement fn(x, *args) (cheaper: no matrix solve)."""
+        y, H, R = fn(self.x, *args)
+        self._update_scalar(y[0], H[0], R[0, 0])
+
+    def _innovation(self, fn, args):
+        """(residual y, its covariance S, what _fuse needs) of fn(x, *args), for gating."""
+        y, H, R = fn(self.x, *args)
+        return y, H @ self.P @ H.T + R, (H, R)
+
+    def _fuse(self, y, gain):
+        """Fuse an innovation from _innovation."""
+        self._update(y, *gain)
 
     def _update(self, y, H, R):
         """Joseph-form update with innovation y (m,), Jacobian H (m, N), noise R (m, m)."""
@@ -373,7 +391,7 @@ class Ekf(Filter):
         self._cmd_prev = (t, vx, vy, wz)
         sv = s.slip_floor + s.slip_frac * math.hypot(vx, vy) + s.cmd_timing * rate_v
         so = s.slip_omega + s.slip_frac * abs(wz) + s.cmd_timing * rate_w
-        self._update(*M.commanded_twist(self.x, self.r, vx, vy, wz, sv, so))
+        self._measure(M.commanded_twist, (self.r, vx, vy, wz, sv, so))
         self._check()
 
     def _standstill(self, t):
@@ -385,8 +403,8 @@ class Ekf(Filter):
 
     def _camera_update(self, z):
         x, y, theta, sxy, sth = z
-        inn, H, R = M.camera_pose(self.x, self.r, (x, y, theta), sxy, sth, self.s.cam_time_sigma)
-        Sm = H @ self.P @ H.T + R
+        args = (self.r, (x, y, theta), sxy, sth, self.s.cam_time_sigma)
+        inn, Sm, gain = self._innovation(M.camera_pose, args)
         try:
             d2 = float(inn @ np.linalg.solve(Sm, inn))
         except np.linalg.LinAlgError:
@@ -409,7 +427,7 @@ class Ekf(Filter):
             return False
         self.rejected_in_row = 0
         self.accepted += 1
-        self._update(inn, H, R)
+        self._fuse(inn, gain)
         self._check()
         return True
 

@@ -4,10 +4,14 @@ Each row of MODELS is a Model; everything that picks an estimator by name (the s
 pi.tune, the simulator's report, the benches) goes through here, so a new estimator is one row.
 """
 
+from portable.settings import Settings
+
 from pi.baselines import ImuOnly, VisionOnly
 from pi.ekf import Ekf
-from pi.settings import FILTER, THESIS, section
+from pi.pf import ParticleFilter
+from pi.settings import FILTER, PF, SECTIONS, THESIS, UKF, section
 from pi.thesis import ThesisEkf
+from pi.ukf import Ukf
 
 
 class Model:
@@ -16,12 +20,14 @@ class Model:
     tunable: {setting: (lower, upper, log scale)} that pi.tune may fit; tune_default: the names it
     fits when --params is not given; tune_fixed: settings forced while tuning (a gate would make
     the criterion jump). uses_imu: False if the estimator ignores the IMU (the supervisor need not
-    hold the robot when the IMU stream is lost).
+    hold the robot when the IMU stream is lost). base: another section whose settings the model
+    also reads (the UKF and the PF read [filter]: same robot, camera delay and noises).
     """
 
     def __init__(self, name, build, section, table, tunable=None, tune_default=(), tune_fixed=None,
-                 uses_imu=True):  # fmt: skip
+                 uses_imu=True, base=None):  # fmt: skip
         self.name = name
+        self.base = base
         self.uses_imu = uses_imu
         self.build = build
         self.section = section
@@ -52,6 +58,8 @@ _TABLE = (
               "r_rot": (1e-7, 1e-1, True),
           },
           tune_default=("q_pos", "q_vel", "r_loc", "r_rot")),
+    Model("ukf", Ukf, "ukf", UKF, base="filter"),
+    Model("pf", ParticleFilter, "pf", PF, base="filter"),
     Model("vision_only", lambda s: VisionOnly(), "filter", FILTER, uses_imu=False),
     Model("imu_only", lambda s: ImuOnly(s.imu_x, s.imu_y), "filter", FILTER),
 )
@@ -75,14 +83,47 @@ def section_of(name):
 
 
 def settings_for(name, overrides=None):
-    """Validated settings of model name; overrides: a dict (one TOML section)."""
+    """Validated settings of model name; overrides: a dict (one TOML section, or for a model with
+    a base section the keys of both, as a log or pi.tune holds them)."""
     m = get(name)
-    return section(m.table, overrides, m.section)
+    if m.base is None:
+        return section(m.table, overrides, m.section)
+    if overrides is not None and not isinstance(overrides, dict):
+        raise ValueError("[%s] must be a section (a table of settings)" % m.section)
+    own = {row[0] for row in m.table}
+    ov = dict(overrides or {})
+    section(SECTIONS[m.base], {k: v for k, v in ov.items() if k not in own}, m.base)
+    section(m.table, {k: v for k, v in ov.items() if k in own}, m.section)
+    return Settings(SECTIONS[m.base] + m.table, ov)
+
+
+def overrides_of(name, cfg):
+    """The settings of model name in a parsed TOML config (dict of sections), as one flat dict."""
+    cfg = cfg or {}
+    m = get(name)
+    out = {}
+    for sec in (m.base, m.section):
+        if sec is not None and isinstance(cfg.get(sec), dict):
+            out.update(cfg[sec])
+        elif sec is not None and sec in cfg:
+            raise ValueError("[%s] must be a section (a table of settings)" % sec)
+    return out if (m.section in cfg or (m.base and m.base in cfg)) else None
 
 
 def from_config(name, cfg):
     """Validated settings of model name from a parsed TOML config (dict of sections)."""
-    return settings_for(name, (cfg or {}).get(section_of(name)))
+    return settings_for(name, overrides_of(name, cfg))
+
+
+def shared_settings(name, log_model, log_settings):
+    """The logged settings model name shares with the model that wrote the log (a UKF or PF
+    replay of an EKF log runs with the EKF's robot, camera delay and noises); {} if none."""
+    if name == log_model or log_model not in BY_NAME:
+        return {}
+    m, lm = get(name), get(log_model)
+    common = ({m.section, m.base} & {lm.section, lm.base}) - {None}
+    keys = {row[0] for sec in common for row in SECTIONS[sec]}
+    return {k: v for k, v in (log_settings or {}).items() if k in keys}
 
 
 def make(name, overrides=None):

@@ -22,8 +22,9 @@ from pi.settings import SettingsError, check_config, load_toml
 def replay(log, model=None, overrides=None):
     """Estimates (t, x, y, theta) of model on the log's inputs."""
     name = model or log.model or "ekf"
-    if overrides is None:
-        overrides = log.settings if name == log.model else {}
+    if overrides is None:  # the log's settings, or those the model shares with the log's model
+        overrides = log.settings if name == log.model else models.shared_settings(
+            name, log.model, log.settings)  # fmt: skip
     return run(models.make(name, overrides), log.inputs)
 
 
@@ -69,7 +70,7 @@ def main(argv=None):
             print("replay: %s" % e, file=sys.stderr)
             return 2
         try:
-            overrides = cfg.get(models.section_of(args.model or log.model or "ekf"), {})
+            overrides = models.overrides_of(args.model or log.model or "ekf", cfg) or {}
         except ValueError as e:
             print("replay: %s" % e, file=sys.stderr)
             return 2

@@ -1,6 +1,6 @@
 """Settings of the filters and the supervisor: one table each, units and bounds (host).
 
-Read from one TOML file (`[filter]`, `[thesis]`, `[supervisor]` sections); a bad value fails at start
+Read from one TOML file (`[filter]`, `[thesis]`, `[ukf]`, `[pf]`, `[supervisor]` sections); a bad value fails at start
 with a message that names the section, the key and the allowed range; an unknown section or key
 fails naming the closest known one. check_config() checks every section whatever the model.
 """
@@ -61,6 +61,27 @@ THESIS = (
     ("r_rot", 1e-4, 1e-12, 1.0, "rad^2", "R_rot: IMU yaw variance"),
     ("b_half", 0, 0, 1, "0/1", "0: B holds dt^2 as in the thesis; 1: dt^2/2"),
 )
+UKF = (
+    # The unscented filter (pi/ukf.py) also reads every [filter] setting (same model, same noises).
+    ("alpha", 1.0, 1e-3, 1.0, "", "sigma-point spread: sqrt(alpha^2 (N + kappa)) sigmas (N = 9 states)"),
+    ("beta", 2.0, 0.0, 10.0, "", "prior-shape weight of the central point (2: Gaussian)"),
+    ("kappa", 0.0, -8.0, 100.0, "", "secondary spread; lambda = alpha^2 (N + kappa) - N must exceed -N"),
+)
+PF = (
+    # The particle filter (pi/pf.py) also reads [filter]: the robot, the camera delay and sigmas, the
+    # horizon, the standstill detector and the initial sigmas.
+    ("particles", 500, 20, 20000, "", "particles over x, y, theta (+ velocity, IMU yaw offset)"),
+    ("seed", 1, 0, 2147483647, "", "random seed (a replay draws the same particles)"),
+    ("accel_sigma", 150.0, 0.1, 10000.0, "mm/s^2", "proposal: 1-sigma acceleration (no bias state)"),
+    ("cmd_tau", 0.3, 0.01, 100.0, "s", "proposal: velocity relaxes to the commanded twist in this time"),
+    ("psi_walk", 0.01, 0.0, 1.0, "rad/sqrt(s)", "proposal: IMU yaw offset random walk"),
+    ("pos_walk", 5.0, 0.0, 1000.0, "mm/sqrt(s)", "proposal: position jitter (keeps the cloud diverse)"),
+    ("outlier", 1e-3, 1e-9, 0.5, "", "likelihood floor: chance that a camera pose is not ours"),
+    ("resample_below", 0.5, 0.0, 1.0, "", "resample (systematic) when N_eff / particles drops below this"),
+    ("collapse_sigma", 5.0, 1.0, 100.0, "sigma", "a pose farther than this from every particle is unexplained"),
+    ("inject_after", 3, 1, 1000, "poses", "unexplained poses in a row before particles are injected at the pose"),
+    ("inject_frac", 0.5, 0.01, 1.0, "", "fraction of the particles re-drawn around the camera pose"),
+)
 SUPERVISOR = (
     ("chassis_port", "/dev/ttyAMA3", None, None, "", "serial port of the chassis board"),
     ("lift_port", "/dev/ttyAMA4", None, None, "", "serial port of the lift/IMU board"),
@@ -97,7 +118,7 @@ SUPERVISOR = (
 # fmt: on
 
 
-SECTIONS = {"supervisor": SUPERVISOR, "filter": FILTER, "thesis": THESIS}
+SECTIONS = {"supervisor": SUPERVISOR, "filter": FILTER, "thesis": THESIS, "ukf": UKF, "pf": PF}
 
 
 def _closest(name, known):
@@ -117,8 +138,8 @@ def check_config(cfg):
             raise SettingsError(
                 "[%s] must be a section (a table of settings), not %r" % (name, value)
             )
-    filter_settings(cfg.get("filter"))
-    thesis_settings(cfg.get("thesis"))
+    for name in ("filter", "thesis", "ukf", "pf"):
+        section(SECTIONS[name], cfg.get(name), name)
     return supervisor_settings(cfg.get("supervisor"))
 
 

@@ -25,6 +25,8 @@ TABLES = (
     ("firmware/lift_imu_esp32/lift_settings.py", "TABLE"),
     ("pi/settings.py", "FILTER"),
     ("pi/settings.py", "THESIS"),
+    ("pi/settings.py", "UKF"),
+    ("pi/settings.py", "PF"),
     ("pi/settings.py", "SUPERVISOR"),
 )
 

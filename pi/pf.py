@@ -1,0 +1,232 @@
+"""The particle filter: particles over the IMU point's position, the yaw, the velocity and the IMU
+yaw offset, at the EKF's delayed horizon with its output predictor (host, numpy, vectorised).
+
+ParticleFilter is Ekf's scheduler (pi/ekf.py: buffers, horizon, standstill detector, output
+predictor) with its own math at each step:
+  proposal (every 1/ekf_hz at the horizon; IMU acceleration averaged, IMU yaw, commanded twist):
+      theta_i = wrap(yaw_imu + psi_i)                  psi_i a random walk (psi_walk)
+      a_i = R(theta_i) a_imu + accel_sigma noise       table frame, mm/s^2 (no bias state)
+      p_i += v_i dt + a_i dt^2/2 + pos_walk noise,  v_i += a_i dt + (v_cmd_i - v_i) dt / cmd_tau
+      at standstill (the EKF's detector) v_i = 0
+  likelihood (each camera pose, at its capture time): Gaussian in the pose's (x, y, theta) of the
+      particle's centre, sigmas as the EKF's camera update, plus a floor (outlier) so one pose that
+      is not ours cannot wipe the cloud out; systematic resampling when N_eff < resample_below N.
+  global re-initialisation: a pose is unexplained when its likelihood under the whole cloud is
+      below that of a collapse_sigma offset; after inject_after unexplained poses in a row, inject_frac
+      of the particles are re-drawn around the camera pose (velocity: the commanded one) and that
+      pose weighs them, so the cloud moves to the pose in one step (sensor resetting).
+The published state x (9, pi/state.py) is the particles' weighted mean, P their weighted covariance
+(omega: the commanded yaw rate; no bias: zero), so pose(), the output predictor and the flags are the
+EKF's. The random generator is seeded (seed): the same inputs give the same particles (replay).
+"""
+
+import math
+
+import numpy as np
+
+from pi import state as S
+from pi.ekf import MAX_STEP, Ekf
+from pi.ekf_model import wrap
+
+PPX, PPY, PTH, PVX, PVY, PPSI = range(6)  # particle rows: mm, mm, rad, mm/s, mm/s, rad
+_ROWS = (S.PX, S.PY, S.TH, S.VX, S.VY, S.PSI)  # where each row goes in the published state
+INJECT_SPREAD = 2.0  # camera sigmas: injected particles hold the pose's own noise and a bit more
+_TWO_PI = 2.0 * math.pi
+
+
+def _wrap_arr(a):
+    return (a + math.pi) % _TWO_PI - math.pi
+
+
+def systematic_resample(w, u0):
+    """Indices of a systematic resample of normalised weights w with offset u0 in [0, 1)."""
+    n = len(w)
+    c = np.cumsum(w)
+    c[-1] = 1.0  # rounding must not leave the last slot short
+    return np.searchsorted(c, (u0 + np.arange(n)) / n)
+
+
+class ParticleFilter(Ekf):
+    """Particle filter. s: the [filter] settings and the [pf] ones (pi.models.settings_for('pf'))."""
+
+    name = "pf"
+
+    def __init__(self, s):
+        super().__init__(s)
+        self.n = s.particles
+        self.rng = np.random.default_rng(s.seed)
+        self.p = np.zeros((6, self.n))
+        self.w = np.full(self.n, 1.0 / self.n)
+        self.neff = float(self.n)
+        self.resamples = 0
+        self.injections = 0
+
+    # ---- the cloud -----------------------------------------------------------------------------
+    def _draw(self, idx, x, y, theta, sxy, sth, vx, vy):
+        """Particles idx around centre (x, y) mm and yaw theta (sigmas sxy mm, sth rad), velocity
+        (vx, vy) mm/s of the IMU point (table)."""
+        k = len(idx)
+        rng = self.rng
+        th = _wrap_arr(theta + sth * rng.standard_normal(k))
+        cx = x + sxy * rng.standard_normal(k)
+        cy = y + sxy * rng.standard_normal(k)
+        c, sn = np.cos(th), np.sin(th)
+        rx, ry = self.r
+        p = self.p
+        p[PPX, idx] = cx + c * rx - sn * ry
+        p[PPY, idx] = cy + sn * rx + c * ry
+        p[PTH, idx] = th
+        p[PVX, idx] = vx
+        p[PVY, idx] = vy
+        p[PPSI, idx] = _wrap_arr(th - self._yaw) if self._yaw is not None else 0.0
+
+    def _initialize(self, t, x, y, theta):
+        super()._initialize(t, x, y, theta)
+        s = self.s
+        self._draw(np.arange(self.n), x, y, theta, s.init_sigma_xy, s.init_sigma_theta, 0.0, 0.0)
+        self.w[:] = 1.0 / self.n
+        self._summarise()
+
+    def _summarise(self):
+        """x (weighted mean, angles on the circle) and P (weighted covariance) of the particles."""
+        p, w = self.p, self.w
+        m = p @ w
+        for row in (PTH, PPSI):
+            m[row] = math.atan2(float(np.sin(p[row]) @ w), float(np.cos(p[row]) @ w))
+        D = p - m[:, None]
+        D[PTH] = _wrap_arr(D[PTH])
+        D[PPSI] = _wrap_arr(D[PPSI])
+        C = (D * w) @ D.T
+        x = np.zeros(S.N)
+        x[list(_ROWS)] = m
+        x[S.OM] = self._cmd[2]
+        P = np.eye(S.N) * 1e-6
+        P[np.ix_(_ROWS, _ROWS)] = C + np.eye(6) * 1e-9
+        P[S.OM, S.OM] = self.s.slip_omega**2
+        self.x, self.P = x, P
+
+    # ---- proposal ------------------------------------------------------------------------------
+    def _propagate(self, dt, ax, ay, yaw, still):
+        """Move every particle dt s with body acceleration (ax, ay) mm/s^2 and IMU yaw (rad, or
+        None: the commanded yaw rate turns the cloud); still: the robot stands (velocity zero)."""
+        if dt <= 0.0:
+            return
+        dt = min(dt, MAX_STEP)
+        s, n, rng, p = self.s, self.n, self.rng, self.p
+        th = p[PTH]
+        c, sn = np.cos(th), np.sin(th)
+        vx_c, vy_c, wz = self._cmd
+        if still:
+            p[PVX] = 0.0
+            p[PVY] = 0.0
+        else:
+            e = rng.standard_normal((2, n)) * s.accel_sigma
+            atx = c * ax - sn * ay + e[0]
+            aty = sn * ax + c * ay + e[1]
+            rx, ry = self.r
+            bvx, bvy = vx_c - wz * ry, vy_c + wz * rx  # the IMU point's commanded body velocity
+            k = min(1.0, dt / s.cmd_tau)
+            p[PPX] += p[PVX] * dt + 0.5 * dt * dt * atx
+            p[PPY] += p[PVY] * dt + 0.5 * dt * dt * aty
+            p[PVX] += atx * dt + k * (c * bvx - sn * bvy - p[PVX])
+            p[PVY] += aty * dt + k * (sn * bvx + c * bvy - p[PVY])
+        j = rng.standard_normal((3, n))
+        sq = math.sqrt(dt)
+        p[PPX] += j[0] * (s.pos_walk * sq)
+        p[PPY] += j[1] * (s.pos_walk * sq)
+        p[PPSI] = _wrap_arr(p[PPSI] + j[2] * (s.psi_walk * sq))
+        if yaw is not None:
+            p[PTH] = _wrap_arr(yaw + p[PPSI])
+        else:
+            p[PTH] = _wrap_arr(th + wz * dt)
+
+    def _ekf_step(self, t):
+        """One proposal step to t with the accumulated IMU (the scheduler's name for a step)."""
+        ax, ay, yaw = self._acc.take(self._yaw)
+        self._propagate(t - self.t, ax, ay, yaw, self._standstill(t))
+        self.t = t
+        self._acc.t = t
+        self.ekf_steps += 1
+        if yaw is not None:
+            self._yaw = yaw
+        self._summarise()
+        self._check()
+
+    def _predict(self, dt, ax, ay):
+        """Blind step (no IMU): the commanded yaw rate turns the cloud."""
+        self._propagate(dt, ax, ay, None, False)
+        self._summarise()
+
+    def _cmd_step(self, t, data):
+        """The commanded twist drives the proposal (no update)."""
+        if self._cmd != (0.0, 0.0, 0.0) and tuple(data) == (0.0, 0.0, 0.0):
+            self._cmd_zero_since = t
+        self._cmd = tuple(data)
+
+    # ---- likelihood ----------------------------------------------------------------------------
+    def _d2(self, x, y, theta, sxy, sth):
+        """Squared normalised distance of every particle's centre and yaw to the camera pose."""
+        p = self.p
+        th = p[PTH]
+        c, sn = np.cos(th), np.sin(th)
+        rx, ry = self.r
+        ts = self.s.cam_time_sigma
+        wz = self._cmd[2]
+        vx = p[PVX] + wz * ry  # the centre's velocity: v_imu - om J r
+        vy = p[PVY] - wz * rx
+        ex = x - (p[PPX] - (c * rx - sn * ry))
+        ey = y - (p[PPY] - (sn * rx + c * ry))
+        et = _wrap_arr(theta - th)
+        return (ex * ex / (sxy * sxy + (ts * vx) ** 2) + ey * ey / (sxy * sxy + (ts * vy) ** 2)
+                + et * et / (sth * sth + (ts * wz) ** 2))  # fmt: skip
+
+    def _camera_update(self, z):
+        x, y, theta, sxy, sth = z
+        s = self.s
+        d2 = self._d2(x, y, theta, sxy, sth)
+        lw = np.log(np.maximum(self.w, 1e-300)) - 0.5 * d2
+        top = float(lw.max())
+        log_q = top + math.log(float(np.exp(lw - top).sum()))  # log sum w_i exp(-d2_i / 2)
+        self.nll += -log_q + math.log(sxy * sxy * sth)  # up to a constant (pi.tune's criterion)
+        self.nll_count += 1
+        if log_q < -0.5 * s.collapse_sigma**2:  # no particle mass near the pose
+            self.rejected += 1
+            self.rejected_in_row += 1
+            if self.rejected_in_row >= s.inject_after:
+                self._inject(x, y, theta, sxy, sth)
+                d2 = self._d2(x, y, theta, sxy, sth)
+        else:
+            self.rejected_in_row = 0
+            self.accepted += 1
+        w = self.w * (np.exp(-0.5 * d2) + s.outlier)
+        total = float(w.sum())
+        if not (total > 0.0 and math.isfinite(total)):
+            w = np.full(self.n, 1.0 / self.n)
+            total = 1.0
+        self.w = w / total
+        self.neff = 1.0 / float(self.w @ self.w)
+        if self.neff < s.resample_below * self.n:
+            idx = systematic_resample(self.w, float(self.rng.random()))
+            self.p = self.p[:, idx]
+            self.w = np.full(self.n, 1.0 / self.n)
+            self.resamples += 1
+        self._summarise()
+        self._check()
+        return True
+
+    def _inject(self, x, y, theta, sxy, sth):
+        """Re-draw inject_frac of the particles around the camera pose (the cloud lost the robot)."""
+        k = max(1, int(round(self.s.inject_frac * self.n)))
+        idx = self.rng.permutation(self.n)[:k]
+        th = theta
+        vx_c, vy_c, wz = self._cmd
+        rx, ry = self.r
+        bvx, bvy = vx_c - wz * ry, vy_c + wz * rx
+        c, sn = math.cos(th), math.sin(th)
+        self._draw(idx, x, y, theta, INJECT_SPREAD * sxy, INJECT_SPREAD * sth,
+                   c * bvx - sn * bvy, sn * bvx + c * bvy)  # fmt: skip
+        self.w[idx] = 1.0 / self.n
+        self.w /= self.w.sum()
+        self.injections += 1
+        self.reinits += 1
+        self.rejected_in_row = 0
