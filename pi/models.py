@@ -4,14 +4,13 @@ Each row of MODELS is a Model; everything that picks an estimator by name (the s
 pi.tune, the simulator's report, the benches) goes through here, so a new estimator is one row.
 """
 
-from portable.settings import Settings
-
 from pi.baselines import ImuOnly, VisionOnly
 from pi.ekf import Ekf
 from pi.pf import ParticleFilter
 from pi.settings import FILTER, PF, SECTIONS, THESIS, UKF, section
 from pi.thesis import ThesisEkf
 from pi.ukf import Ukf
+from portable.settings import Settings
 
 
 class Model:

@@ -26,7 +26,6 @@ import numpy as np
 
 from pi import state as S
 from pi.ekf import MAX_STEP, Ekf
-from pi.ekf_model import wrap
 
 PPX, PPY, PTH, PVX, PVY, PPSI = range(6)  # particle rows: mm, mm, rad, mm/s, mm/s, rad
 _ROWS = (S.PX, S.PY, S.TH, S.VX, S.VY, S.PSI)  # where each row goes in the published state

@@ -1,8 +1,9 @@
 """Settings of the filters and the supervisor: one table each, units and bounds (host).
 
-Read from one TOML file (`[filter]`, `[thesis]`, `[ukf]`, `[pf]`, `[supervisor]` sections); a bad value fails at start
-with a message that names the section, the key and the allowed range; an unknown section or key
-fails naming the closest known one. check_config() checks every section whatever the model.
+Read from one TOML file (`[filter]`, `[thesis]`, `[ukf]`, `[pf]`, `[supervisor]` sections); a bad
+value fails at start with a message that names the section, the key and the allowed range; an
+unknown section or key fails naming the closest known one.
+check_config() checks every section whatever the model.
 """
 
 import difflib
@@ -79,7 +80,7 @@ PF = (
     ("outlier", 1e-3, 1e-9, 0.5, "", "likelihood floor: chance that a camera pose is not ours"),
     ("resample_below", 0.5, 0.0, 1.0, "", "resample (systematic) when N_eff / particles drops below this"),
     ("collapse_sigma", 5.0, 1.0, 100.0, "sigma", "a pose farther than this from every particle is unexplained"),
-    ("inject_after", 3, 1, 1000, "poses", "unexplained poses in a row before particles are injected at the pose"),
+    ("inject_after", 3, 1, 1000, "poses", "unexplained poses in a row before particles are drawn at the pose"),
     ("inject_frac", 0.5, 0.01, 1.0, "", "fraction of the particles re-drawn around the camera pose"),
 )
 SUPERVISOR = (

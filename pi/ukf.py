@@ -22,7 +22,12 @@ from pi.ekf_model import wrap
 
 _ANGLES = (S.TH, S.PSI)  # state rows that are angles
 # The residual rows of each measurement that are angles (wrapped when averaged).
-_RESIDUAL_ANGLES = {M.imu_yaw: (0,), M.camera_pose: (2,), M.commanded_twist: (), M.zero_velocity: ()}
+_RESIDUAL_ANGLES = {
+    M.imu_yaw: (0,),
+    M.camera_pose: (2,),
+    M.commanded_twist: (),
+    M.zero_velocity: (),
+}
 _TWO_PI = 2.0 * math.pi
 
 
