@@ -5,7 +5,8 @@ ParticleFilter is Ekf's scheduler (pi/ekf.py: buffers, horizon, standstill detec
 predictor) with its own math at each step:
   proposal (every 1/ekf_hz at the horizon; IMU acceleration averaged, IMU yaw, commanded twist):
       theta_i = wrap(yaw_imu + psi_i)                  psi_i a random walk (psi_walk)
-      a_i = R(theta_i) a_imu + accel_sigma noise       table frame, mm/s^2 (no bias state)
+      a_i = R(theta_i) (a_imu - b) + accel_sigma noise table frame, mm/s^2; b: the mean IMU
+                                                       acceleration at standstill (bias_tau)
       p_i += v_i dt + a_i dt^2/2 + pos_walk noise,  v_i += a_i dt + (v_cmd_i - v_i) dt / cmd_tau
       at standstill (the EKF's detector) v_i = 0
   likelihood (each camera pose, at its capture time): Gaussian in the pose's (x, y, theta) of the
@@ -16,7 +17,7 @@ predictor) with its own math at each step:
       of the particles are re-drawn around the camera pose (velocity: the commanded one) and that
       pose weighs them, so the cloud moves to the pose in one step (sensor resetting).
 The published state x (9, pi/state.py) is the particles' weighted mean, P their weighted covariance
-(omega: the commanded yaw rate; no bias: zero), so pose(), the output predictor and the flags are the
+(omega: the commanded yaw rate; bias: b), so pose(), the output predictor and the flags are the
 EKF's. The random generator is seeded (seed): the same inputs give the same particles (replay).
 """
 
@@ -59,6 +60,7 @@ class ParticleFilter(Ekf):
         self.neff = float(self.n)
         self.resamples = 0
         self.injections = 0
+        self._bias = [0.0, 0.0]  # mm/s^2, body frame: learned at standstill, not a particle state
 
     # ---- the cloud -----------------------------------------------------------------------------
     def _draw(self, idx, x, y, theta, sxy, sth, vx, vy):
@@ -99,6 +101,7 @@ class ParticleFilter(Ekf):
         x = np.zeros(S.N)
         x[list(_ROWS)] = m
         x[S.OM] = self._cmd[2]
+        x[S.BX], x[S.BY] = self._bias
         P = np.eye(S.N) * 1e-6
         P[np.ix_(_ROWS, _ROWS)] = C + np.eye(6) * 1e-9
         P[S.OM, S.OM] = self.s.slip_omega**2
@@ -142,7 +145,13 @@ class ParticleFilter(Ekf):
     def _ekf_step(self, t):
         """One proposal step to t with the accumulated IMU (the scheduler's name for a step)."""
         ax, ay, yaw = self._acc.take(self._yaw)
-        self._propagate(t - self.t, ax, ay, yaw, self._standstill(t))
+        still = self._standstill(t)
+        dt = t - self.t
+        if still and dt > 0.0:  # at rest the IMU measures its own bias
+            k = min(1.0, dt / self.s.bias_tau)
+            self._bias[0] += k * (ax - self._bias[0])
+            self._bias[1] += k * (ay - self._bias[1])
+        self._propagate(dt, ax - self._bias[0], ay - self._bias[1], yaw, still)
         self.t = t
         self._acc.t = t
         self.ekf_steps += 1
@@ -153,7 +162,7 @@ class ParticleFilter(Ekf):
 
     def _predict(self, dt, ax, ay):
         """Blind step (no IMU): the commanded yaw rate turns the cloud."""
-        self._propagate(dt, ax, ay, None, False)
+        self._propagate(dt, ax - self._bias[0], ay - self._bias[1], None, False)
         self._summarise()
 
     def _cmd_step(self, t, data):

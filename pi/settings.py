@@ -73,8 +73,9 @@ PF = (
     # horizon, the standstill detector and the initial sigmas.
     ("particles", 500, 20, 20000, "", "particles over x, y, theta (+ velocity, IMU yaw offset)"),
     ("seed", 1, 0, 2147483647, "", "random seed (a replay draws the same particles)"),
-    ("accel_sigma", 150.0, 0.1, 10000.0, "mm/s^2", "proposal: 1-sigma acceleration (no bias state)"),
+    ("accel_sigma", 1000.0, 0.1, 10000.0, "mm/s^2", "proposal: 1-sigma acceleration (velocity diversity)"),
     ("cmd_tau", 0.3, 0.01, 100.0, "s", "proposal: velocity relaxes to the commanded twist in this time"),
+    ("bias_tau", 0.5, 0.01, 1000.0, "s", "bias = mean IMU acceleration at standstill, this time constant"),
     ("psi_walk", 0.01, 0.0, 1.0, "rad/sqrt(s)", "proposal: IMU yaw offset random walk"),
     ("pos_walk", 5.0, 0.0, 1000.0, "mm/sqrt(s)", "proposal: position jitter (keeps the cloud diverse)"),
     ("outlier", 1e-3, 1e-9, 0.5, "", "likelihood floor: chance that a camera pose is not ours"),
