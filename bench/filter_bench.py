@@ -16,12 +16,16 @@ PATH = [Segment(t=0.5), Segment(0, 0, 2.0, 1.6), Segment(350, 0, 0, 2.0), Segmen
         Segment(0, 0, -3.0, 2.1), Segment(-250, -200, 0, 2.0), Segment(t=1.0)]  # fmt: skip
 
 
-def _best(fn, repeat=3):
+ESTIMATORS = ("ekf", "ukf", "pf", "ekf_thesis")  # timed on the whole stream, CPU time
+BUDGET_HZ = 400.0  # the IMU rate every estimator must keep on one core
+
+
+def _best(fn, repeat=3, clock=time.perf_counter):
     best = float("inf")
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         n = fn()
-        best = min(best, (time.perf_counter() - t0) / n)
+        best = min(best, (clock() - t0) / n)
     return 1.0 / best
 
 
@@ -62,11 +66,16 @@ def bench():
     stream = events(d)
     n_imu = len(d["imu"])
     out = {"imu_hz": 400, "camera_hz": 30, "camera_delay_s": 0.15, "stream_s": float(d["t"][-1])}
-    # Whole stream (IMU 400 Hz + commands 50 Hz + camera 30 Hz, 150 ms late), samples per second.
-    for name in ("ekf", "ekf_thesis"):
+    # Whole stream (IMU 400 Hz + commands 50 Hz + camera 30 Hz, 150 ms late), samples per second
+    # of CPU time (process time): other work on a loaded machine does not count against a filter.
+    for name in ESTIMATORS:
         out[name + "_stream_imu_per_s"] = _best(
-            lambda name=name: (run(models.make(name), stream), n_imu)[1]
+            lambda name=name: (run(models.make(name), stream), n_imu)[1], clock=time.process_time
         )
+        out[name + "_vs_ekf"] = out[name + "_stream_imu_per_s"] / out["ekf_stream_imu_per_s"]
+        out[name + "_vs_400hz"] = out[name + "_stream_imu_per_s"] / BUDGET_HZ
+    out["clock"] = "process_time"
+    out["pf_particles"] = models.settings_for("pf").particles
     # Micro-benchmarks on the thesis model: ours vs FilterPy.
     ts = models.settings_for("ekf_thesis")
     ours = models.make("ekf_thesis")

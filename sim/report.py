@@ -6,6 +6,7 @@ replays of that log (pi.replay), so all of them see exactly the same data.
 
 import json
 import os
+import time
 
 import numpy as np
 
@@ -26,8 +27,14 @@ def assemble(sc, truth, log_path, camera_stats, mode, wall_s, t_start=0.0):
     """
     log = read_log(log_path)
     estimates = {"ekf": np.asarray(log.estimates).reshape(-1, 4).copy()}
-    for name in ESTIMATORS[1:]:
-        estimates[name] = replay.replay(log, name)
+    n_imu = max(1, sum(1 for _t, kind, _r in log.inputs if kind == "imu"))
+    cost = {}  # CPU time (process time: the machine may be loaded) per IMU sample of each replay, us
+    for name in ESTIMATORS:
+        t0 = time.process_time()
+        e = replay.replay(log, name)
+        cost[name] = 1e6 * (time.process_time() - t0) / n_imu
+        if name != "ekf":  # the live EKF's own rows are the figures; its replay is timed only
+            estimates[name] = e
     for name, e in estimates.items():
         if len(e):
             e[:, 0] -= t_start
@@ -40,6 +47,7 @@ def assemble(sc, truth, log_path, camera_stats, mode, wall_s, t_start=0.0):
         "duration_s": float(duration(sc)),
         "wall_s": wall_s,
         "estimators": {n: estimator_metrics(e, truth, sc) for n, e in estimates.items()},
+        "cpu_us_per_imu": cost,  # apart: timings differ run to run, the figures above do not
         "camera": camera_stats,
         "log": log_path,
         "log_problems": len(log.problems),
@@ -71,8 +79,9 @@ def write(result, estimates, truth, camera_log, json_path=None, plot_path=None):
 def table(results):
     """Markdown table of several runs: one row per scenario and estimator."""
     lines = [
-        "| scenario | estimator | pos RMSE mm | pos max mm | final mm | 0.5 s after stops mm | yaw RMSE deg |",
-        "|---|---|---|---|---|---|---|",
+        "| scenario | estimator | pos RMSE mm | pos max mm | final mm | 0.5 s after stops mm"
+        " | yaw RMSE deg | CPU us / IMU sample |",
+        "|---|---|---|---|---|---|---|---|",
     ]
 
     def f(v):
@@ -82,7 +91,7 @@ def table(results):
         for name in ESTIMATORS:
             m = r["estimators"][name]
             lines.append(
-                "| %s | %s | %s | %s | %s | %s | %s |"
+                "| %s | %s | %s | %s | %s | %s | %s | %s |"
                 % (
                     r["scenario"],
                     name,
@@ -91,6 +100,7 @@ def table(results):
                     f(m["final_pos_err_mm"]),
                     f(m["stop_err_mm"]),
                     f(m["yaw_rmse_deg"]),
+                    f(r.get("cpu_us_per_imu", {}).get(name)),
                 )
             )
     lines.append("")

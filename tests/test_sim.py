@@ -66,9 +66,11 @@ def test_cli_run_writes_json_and_plot_and_rejects_bad_scenarios(tmp_path, capsys
     out, png = tmp_path / "r.json", tmp_path / "r.png"
     assert sim_main(["run", "--scenario", str(f), "--json", str(out), "--plot", str(png)]) == 0
     r = json.loads(out.read_text())
-    assert set(r["estimators"]) == {"ekf", "ekf_thesis", "vision_only", "imu_only"}
+    assert set(r["estimators"]) == {"ekf", "ekf_thesis", "ukf", "pf", "vision_only", "imu_only"}
+    assert set(r["cpu_us_per_imu"]) == set(r["estimators"])
     for k in ("pos_rmse_mm", "pos_max_mm", "final_pos_err_mm", "stop_err_mm", "yaw_rmse_deg"):
-        assert r["estimators"]["ekf"][k] is not None
+        for name in ("ekf", "ukf", "pf"):
+            assert r["estimators"][name][k] is not None
     assert png.stat().st_size > 10000
     f.write_text(json.dumps({"segments": [{"vx": 1}]}))
     assert sim_main(["run", "--scenario", str(f)]) == 2

@@ -78,17 +78,22 @@ def filters(seconds):
 
     r = bench()
     k = lambda v: "%.0f" % v  # noqa: E731
+    x = lambda name: "%.2fx ekf, %.0fx 400 Hz" % (r[name + "_vs_ekf"], r[name + "_vs_400hz"])  # noqa: E731
     rows = [
-        ["ekf (default, 150 ms late poses fused at capture)", k(r["ekf_stream_imu_per_s"]), "", "", ""],
+        ["ekf (default, 150 ms late poses fused at capture)", k(r["ekf_stream_imu_per_s"]), "", "", "",
+         x("ekf")],
+        ["ukf (same model, unscented)", k(r["ukf_stream_imu_per_s"]), "", "", "", x("ukf")],
+        ["pf (%d particles)" % r["pf_particles"], k(r["pf_stream_imu_per_s"]), "", "", "", x("pf")],
         ["ekf_thesis (our code)", k(r["ekf_thesis_stream_imu_per_s"]), k(r["thesis_ours_predict_per_s"]),
-         k(r["thesis_ours_update_per_s"]), k(r["thesis_ours_yaw_update_per_s"])],
+         k(r["thesis_ours_update_per_s"]), k(r["thesis_ours_yaw_update_per_s"]), x("ekf_thesis")],
         ["ekf_thesis in FilterPy ExtendedKalmanFilter", k(r["filterpy_thesis_stream_imu_per_s"]),
          k(r["thesis_filterpy_predict_per_s"]), k(r["thesis_filterpy_update_per_s"]),
-         k(r["thesis_filterpy_yaw_update_per_s"])],
+         k(r["thesis_filterpy_yaw_update_per_s"]), ""],
     ]  # fmt: skip
     _table(
-        "Filter throughput (one core; stream = IMU 400 Hz + camera 30 Hz + commands 50 Hz)",
-        ["filter", "stream IMU samples/s", "predict/s", "camera update/s", "yaw update/s"],
+        "Filter throughput (one core, CPU time for the stream column; stream = IMU 400 Hz + camera"
+        " 30 Hz + commands 50 Hz)",
+        ["filter", "stream IMU samples/s", "predict/s", "camera update/s", "yaw update/s", "ratio"],
         rows,
     )
     from bench.supervisor_bench import bench as latency
