@@ -22,7 +22,7 @@ def _logged_run(tmp_path, model):
 
 
 def test_replay_reproduces_the_logged_estimates_bit_for_bit(tmp_path):
-    for model in ("ekf", "ekf_thesis"):
+    for model in ("ekf", "ekf_thesis", "ukf", "pf"):
         path, est = _logged_run(tmp_path, model)
         log = read_log(str(path))
         assert not log.problems and log.model == model
@@ -30,6 +30,21 @@ def test_replay_reproduces_the_logged_estimates_bit_for_bit(tmp_path):
         assert np.array_equal(again, np.asarray(log.estimates))
         assert np.array_equal(again, est)
         assert replay.main([str(path)]) == 0
+
+
+def test_another_model_replays_a_log_with_the_settings_it_shares_with_the_logs_model(tmp_path):
+    d = generate(PATH, seed=21)
+    path = tmp_path / "ekf.csv"
+    filt = models.make("ekf", {"cam_delay": 0.15, "imu_x": 100.0})
+    log = EventLog(str(path), "ekf", models.settings_dict(filt.s))
+    run(filt, events(d), log=log)
+    log.close()
+    log = read_log(str(path))
+    for name in ("ukf", "pf"):  # [filter] is theirs too: the EKF's robot and delay carry over
+        shared = models.shared_settings(name, "ekf", log.settings)
+        assert shared["cam_delay"] == 0.15 and shared["imu_x"] == 100.0
+        assert np.array_equal(replay.replay(log, name), run(models.make(name, shared), log.inputs))
+    assert models.shared_settings("ekf_thesis", "ekf", log.settings) == {}
 
 
 def test_replay_with_other_settings_differs_and_says_so(tmp_path, capsys):
