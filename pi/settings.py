@@ -96,7 +96,7 @@ SUPERVISOR = (
     ("hmac_key_file", "", None, None, "", "file with the camera datagrams' shared key (python -m pi.keygen)"),
     ("insecure_udp", False, None, None, "", "true: accept unsigned poses (no key; trusted network only)"),
     ("max_pose_age_ms", 400.0, 1.0, 5000.0, "ms", "camera poses older than this are stale"),
-    ("model", "ekf", None, None, "", "estimator: a name in pi.models.MODELS (ekf, ekf_thesis, ...)"),
+    ("model", "ekf", None, None, "", "estimator: a name in pi.models.MODELS (ekf, ukf, pf, ekf_thesis, ...)"),
     ("log_dir", "logs", None, None, "", "event logs are written here, one file per start"),
     ("log_flush_s", 1.0, 0.05, 60.0, "s", "fsync the log at least this often"),
     ("cmd_hz", 50.0, 5.0, 500.0, "Hz", "chassis command rate"),

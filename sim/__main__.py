@@ -16,7 +16,7 @@ import sys
 
 import numpy as np
 
-from sim import report, scenario
+from sim import kidnap, report, scenario
 
 OUT = "out"
 
@@ -194,13 +194,22 @@ def cmd_eval(args):
             )
         )
     os.makedirs(args.out, exist_ok=True)
+    print("eval: the 1 m kidnap (sim/kidnap.py), every estimator", flush=True)
+    kid_md, kid = kidnap.table()
     with open(os.path.join(args.out, "summary.json"), "w") as f:
         json.dump(results, f, indent=1)
-    md = report.table(results)
+    with open(os.path.join(args.out, "kidnap.json"), "w") as f:
+        json.dump({"jump_mm": 1000.0, "tol_mm": 30.0, "recovery_s": kid}, f, indent=1)
+    md = (
+        report.table(results)
+        + "\n\nKidnap: carried 1 m while standing (python -m sim.kidnap)\n\n"
+        + kid_md
+    )
     with open(os.path.join(args.out, "summary.md"), "w") as f:
         f.write(md + "\n")
     print_table(results)
-    print("eval: wrote %s/summary.json, summary.md and a plot per scenario" % args.out)
+    print(kid_md + "\n")
+    print("eval: wrote %s/summary.json, kidnap.json, summary.md and a plot per scenario" % args.out)
     return 0
 
 

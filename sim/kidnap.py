@@ -61,6 +61,23 @@ def measure(name, seed, tol=30.0, jump=JUMP):
     return recovery_time(est, d, tol=tol), f
 
 
+def table(seeds=(1, 2, 3), tol=30.0, jump=1000.0):
+    """(markdown table, {model: [recovery s or None per seed]}) of every model of pi.models."""
+    lines = ["| estimator | " + " | ".join("seed %d: recovered after s" % s for s in seeds)
+             + " | how |", "|---|" + "---|" * (len(seeds) + 1)]  # fmt: skip
+    out = {}
+    for name in models.MODELS:
+        cells, how, out[name] = [], "", []
+        for seed in seeds:
+            t, f = measure(name, seed, tol, (jump, 0.0))
+            out[name].append(t)
+            cells.append("never" if t is None else "%.2f" % t)
+            if getattr(f, "reinits", 0):
+                how = "re-initialised %d x" % f.reinits
+        lines.append("| %s | %s | %s |" % (name, " | ".join(cells), how))
+    return "\n".join(lines), out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m sim.kidnap", description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", default="1,2,3", help="comma-separated seeds")
@@ -69,17 +86,8 @@ def main(argv=None):
         "--tol", type=float, default=30.0, help="mm: recovered when the error stays below"
     )
     args = ap.parse_args(argv)
-    seeds = [int(s) for s in args.seeds.split(",")]
-    print("| estimator | " + " | ".join("seed %d s" % s for s in seeds) + " | how |")
-    print("|---|" + "---|" * (len(seeds) + 1))
-    for name in models.MODELS:
-        cells, how = [], ""
-        for seed in seeds:
-            t, f = measure(name, seed, args.tol, (args.jump, 0.0))
-            cells.append("never" if t is None else "%.2f" % t)
-            if getattr(f, "reinits", 0):
-                how = "re-initialised %d x" % f.reinits
-        print("| %s | %s | %s |" % (name, " | ".join(cells), how))
+    md, _ = table([int(s) for s in args.seeds.split(",")], args.tol, args.jump)
+    print(md)
     return 0
 
 
