@@ -85,6 +85,10 @@ class Log:
 
 def read_log(path):
     """Parse a log; a corrupt row is reported (line number, reason) and skipped, the rest kept."""
+    if str(path).endswith(".mcap"):  # i18: an MCAP recording (pi/mcap_log.py)
+        from pi.mcap_log import read_mcap
+
+        return read_mcap(path)
     log = Log()
     with open(path, encoding="ascii", errors="replace") as f:
         for n, line in enumerate(f, 1):

@@ -78,6 +78,14 @@ SUPERVISOR = (
     ("motor_lag_s", 0.06, 0.0, 1.0, "s", "time constant of the wheels behind the ramp (motor + link)"),
     ("speed_limit", 1500.0, 10.0, 30000.0, "mm/s", "API velocities are clamped to this"),
     ("omega_limit", 10.0, 0.1, 30.0, "rad/s", "API yaw rates are clamped to this"),
+    # i18: live view and MCAP recordings (pi/live.py, pi/mcap_log.py)
+    ("log_format", "csv", None, None, "", "csv | mcap | both: the event log's file format(s)"),
+    ("live", 0, 0, 1, "0/1", "1: serve the Foxglove live view (needs the foxglove-sdk package)"),
+    ("live_host", "0.0.0.0", None, None, "", "live view WebSocket address"),
+    ("live_port", 8765, 0, 65535, "", "live view WebSocket port, ws://HOST:PORT (0: any free)"),
+    ("live_hz", 20.0, 1.0, 100.0, "Hz", "rate of the scene, pose and time series (live and MCAP)"),
+    ("live_backlog", 64, 1, 100000, "messages", "queue per viewer; a slow viewer loses the oldest"),
+    ("live_field", "", None, None, "", "field TOML for the table markers; '' = the 2025/26 rules"),
 )
 # fmt: on
 
@@ -88,6 +96,8 @@ def supervisor_settings(overrides=None):
         raise SettingsError(
             "[supervisor] setting model must be ekf, ekf_thesis, vision_only or imu_only"
         )
+    if s.log_format not in ("csv", "mcap", "both"):
+        raise SettingsError("[supervisor] setting log_format must be csv, mcap or both")
     return s
 
 

@@ -20,9 +20,8 @@ import socket
 import sys
 import time
 
-from pi import models
+from pi import live, models  # live: i18
 from pi.ekf import yaw_from_quaternion
-from pi.eventlog import EventLog
 from pi.links import BoardPort, ClockMap
 from pi.runner import feed
 from pi.settings import SettingsError, load_toml, supervisor_settings
@@ -88,7 +87,8 @@ class Supervisor:
         self.log_path = os.path.join(s.log_dir, "run-%s-%d.csv" % (stamp, os.getpid()))
         if os.path.exists(self.log_path):
             self.log_path = self.log_path[:-4] + "-%d.csv" % time.time_ns()
-        self.log = EventLog(self.log_path, s.model, models.settings_dict(fs), s.log_flush_s)
+        # i18: the CSV and/or MCAP log and the Foxglove live view, from settings (pi/live.py)
+        self.log, self.live = live.open_outputs(self, models.settings_dict(fs))
         self.sel = selectors.DefaultSelector()
         self.udp = self.api = None
         if sockets:
@@ -123,6 +123,8 @@ class Supervisor:
             self.chassis.link.send(schema.CHASSIS_CMD, (0, 0, 0.0))  # leave the robot still
         for p in (self.chassis, self.lift):
             p.close()
+        if self.live is not None:  # i18
+            self.live.close()
         self.log.close()
         for c in self.clients:
             c.sock.close()
@@ -255,6 +257,8 @@ class Supervisor:
                 self.expected = (0.0, 0.0, 0.0)  # settled: standstill can be declared
             if self.chassis.up:
                 feed(self.filter, "cmd", (now,) + tuple(self.expected), self.log)
+        if self.live is not None:  # i18: the live view / MCAP scene, rate-limited inside
+            self.live.update(now)
         for c in self.clients:
             if c.sub_period is not None and now >= c.sub_next:
                 c.sub_next = now + c.sub_period
@@ -450,8 +454,11 @@ def main(argv=None):
         return 2
     signal.signal(signal.SIGTERM, sup.stop)
     signal.signal(signal.SIGINT, sup.stop)
-    print("supervisor: running; API on %s:%d, camera on UDP %d, log %s" % (
-        sup.s.api_host, sup.s.api_port, sup.s.udp_port, sup.log_path), flush=True)  # fmt: skip
+    print(
+        "supervisor: running; API on %s:%d, camera on UDP %d, log %s, %s"
+        % (sup.s.api_host, sup.s.api_port, sup.s.udp_port, sup.log_path, live.describe(sup)),
+        flush=True,
+    )
     try:
         sup.run(args.duration)
     finally:

@@ -47,7 +47,12 @@ def supervisor_config(sc, log_dir):
     }
     filt.update(sc["filter"])
     return {
-        "supervisor": {"marker_id": rb["marker_id"], "log_dir": log_dir, "log_flush_s": 5.0},
+        "supervisor": {
+            "marker_id": rb["marker_id"],
+            "log_dir": log_dir,
+            "log_flush_s": 5.0,
+            "log_format": "both",
+        },  # i18: an MCAP recording beside the CSV
         "filter": filt,
     }
 
@@ -102,5 +107,8 @@ def run(sc, out_dir, progress=print):
                 "  lockstep %s: %4.1f / %.1f s simulated (%.1f s wall)"
                 % (sc["name"], t, total, time.perf_counter() - wall0)
             )
+    truth = world.truth_array()
+    if sup.recorder is not None:  # i18: ground truth as its own topic of the MCAP recording
+        sup.recorder.truth(truth)
     sup.close()
-    return world.truth_array(), sup.log_path, camera, time.perf_counter() - wall0
+    return truth, sup.log_path, camera, time.perf_counter() - wall0
