@@ -52,7 +52,7 @@ class FoxgloveSink:
         self.server = foxglove.start_server(
             name=name, host=host, port=port, context=self._ctx, message_backlog_size=backlog
         )
-        self.port = self.server.port()
+        self.port = self.server.port
 
     def wants(self, topic):
         """True if a viewer is subscribed to topic."""

@@ -1,0 +1,269 @@
+"""Live view and recordings: a Foxglove WebSocket client on the running supervisor, MCAP read back
+with the mcap package, replay from MCAP bit for bit, TUM export against the sim's metric (CPython)."""
+
+import asyncio
+import json
+import math
+import socket
+import struct
+import threading
+import time
+
+import numpy as np
+import pytest
+import websockets
+from mcap.reader import make_reader
+
+from pi import export, replay, scene
+from pi.eventlog import read_log
+from pi.settings import SettingsError
+from pi.supervisor import Supervisor
+from protocol import schema
+from tests.test_supervisor import FakeBoard, _poses, _stream_imu
+
+SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
+
+
+async def _foxglove_client(port, topics, want, timeout=8.0):
+    """Subscribe to topics over the Foxglove WebSocket protocol; {topic: [decoded JSON messages]}
+    once every topic has `want` messages (or the timeout), and the advertised channels by topic."""
+    got = {t: [] for t in topics}
+    async with websockets.connect(
+        "ws://127.0.0.1:%d" % port, subprotocols=SUBPROTOCOLS, max_size=None
+    ) as ws:
+        channels, subs = {}, {}
+        t_end = time.monotonic() + timeout
+        while time.monotonic() < t_end:
+            try:
+                raw = await asyncio.wait_for(ws.recv(), 0.5)
+            except TimeoutError:
+                continue
+            if isinstance(raw, str):
+                msg = json.loads(raw)
+                if msg.get("op") == "advertise":
+                    new = []
+                    for ch in msg["channels"]:
+                        channels[ch["topic"]] = ch
+                        if ch["topic"] in topics and ch["topic"] not in subs.values():
+                            sid = len(subs) + 1
+                            subs[sid] = ch["topic"]
+                            new.append({"id": sid, "channelId": ch["id"]})
+                    if new:
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+                continue
+            assert raw[0] == 1  # opcode: message data
+            sid, _ts = struct.unpack_from("<IQ", raw, 1)
+            got[subs[sid]].append(json.loads(raw[13:]))
+            if all(len(v) >= want for v in got.values()):
+                break
+    return got, channels
+
+
+@pytest.fixture(scope="module")
+def sim_run(tmp_path_factory):
+    """One short lockstep run (CSV + MCAP + truth): (csv path, mcap path, the sim's result)."""
+    from sim.__main__ import run_one
+    from tests.test_sim import _short
+
+    sc = _short("thesis_forward")
+    r = run_one(sc, "lockstep", str(tmp_path_factory.mktemp("sim")), progress=None)
+    return r["log"], r["log"][:-4] + ".mcap", r
+
+
+@pytest.fixture
+def live_rig(tmp_path):
+    chassis, lift = FakeBoard(schema.NODE_CHASSIS), FakeBoard(schema.NODE_LIFT_IMU)
+    key_file = tmp_path / "key"
+    key_file.write_bytes(b"0123456789abcdef\n")
+    cfg = {"supervisor": {"chassis_port": chassis.pty.path, "lift_port": lift.pty.path,
+                          "udp_port": 0, "api_port": 0, "log_dir": str(tmp_path / "logs"),
+                          "hmac_key_file": str(key_file), "marker_id": 3, "live": 1,
+                          "live_host": "127.0.0.1", "live_port": 0, "live_hz": 20.0,
+                          "log_format": "both"}}  # fmt: skip
+    sup = Supervisor(cfg)
+    th = threading.Thread(target=sup.run, args=(20.0,), daemon=True)
+    th.start()
+    yield sup, chassis, lift
+    sup.stop()
+    th.join(5)
+    sup.close()
+    chassis.pty.close()
+    lift.pty.close()
+
+
+def test_live_view_serves_the_pose_and_scene_to_a_foxglove_client(live_rig):
+    sup, _chassis, lift = live_rig
+    port = sup.live.sinks[0].port
+    udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    threading.Thread(target=_stream_imu, args=(lift, 3.0), daemon=True).start()
+    time.sleep(0.3)
+    for k in range(30):
+        _poses(sup, udp, 1, 100 + k)
+        time.sleep(1 / 30)
+    _poses(sup, udp, 1, 500, marker=7, x=2000.0, y=1500.0)  # an opponent
+    sup.live.set_targets([(1500.0, 1000.0, 0.0), (2000.0, 700.0, 1.0)])
+    topics = ["/robot/pose", "/scene", "/scene/table", "/tf", "/diagnostics"]
+    got, channels = asyncio.run(_foxglove_client(port, topics, 2))
+    for topic, schema_name in scene.TOPICS.items():
+        assert (
+            channels[topic]["schemaName"] == schema_name and channels[topic]["encoding"] == "json"
+        )
+    for topic in topics:
+        assert len(got[topic]) >= 2, topic
+    # The robot stands still at the camera's pose: (1200, 800) mm, 0.8 rad, in metres.
+    p = got["/robot/pose"][-1]
+    assert p["frame_id"] == "table"
+    assert abs(p["pose"]["position"]["x"] - 1.2) < 0.003
+    assert abs(p["pose"]["position"]["y"] - 0.8) < 0.003
+    q = p["pose"]["orientation"]
+    assert abs(2 * math.atan2(q["z"], q["w"]) - 0.8) < 0.02
+    tf = got["/tf"][-1]
+    assert (tf["parent_frame_id"], tf["child_frame_id"]) == ("table", "robot")
+    ents = {e["id"]: e for e in got["/scene"][-1]["entities"]}
+    assert {"robot", "camera", "opponent-7", "motion"} <= set(ents)
+    body = ents["robot"]["cubes"][0]["pose"]["position"]
+    assert abs(body["x"] - 1.2) < 0.003 and abs(body["y"] - 0.8) < 0.003
+    ell = ents["robot"]["lines"][0]["points"]  # the 95 % ellipse is centred on the robot
+    assert abs(np.mean([pt["x"] for pt in ell]) - 1.2) < 0.003
+    opp = ents["opponent-7"]["cylinders"][0]["pose"]["position"]
+    assert abs(opp["x"] - 2.0) < 1e-9 and abs(opp["y"] - 1.5) < 1e-9
+    assert len(ents["motion"]["spheres"]) == 2
+    table = got["/scene/table"][-1]["entities"][0]
+    assert table["cubes"][0]["size"]["x"] == 3.0 and len(table["cubes"]) == 5  # surface + 4 markers
+    d = got["/diagnostics"][-1]
+    assert d["accepted"] >= 20 and 50 <= d["imu_hz"] <= 250 and d["chassis_up"] == 1
+    assert d["opponents"] == 1
+
+
+def test_the_layout_file_shows_only_published_topics():
+    layout = json.load(open("deploy/foxglove-layout.json"))
+    text = json.dumps(layout["configById"])
+    used = {t for t in scene.TOPICS if '"%s' % t in text}
+    assert {"/scene", "/scene/table", "/robot/pose", "/diagnostics", "/log"} <= used
+    for ref in _topic_refs(layout["configById"]):
+        assert ref in scene.TOPICS, ref
+    diag = {f for f, _u, _d in scene.DIAGNOSTICS}
+    for panel in layout["configById"].values():
+        for path in panel.get("paths", []):
+            topic, field = path["value"].split(".", 1)
+            assert topic in scene.TOPICS and (topic != "/diagnostics" or field in diag), path
+
+
+def _topic_refs(obj):
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            if k.startswith("/"):
+                yield k
+            yield from _topic_refs(v)
+    elif isinstance(obj, list):
+        for v in obj:
+            yield from _topic_refs(v)
+    elif isinstance(obj, str) and obj.startswith("/"):
+        yield obj.split(".")[0]
+
+
+def test_live_view_off_needs_no_foxglove_and_on_without_it_is_a_clear_error(tmp_path, monkeypatch):
+    import builtins
+
+    real = builtins.__import__
+
+    def no_foxglove(name, *a, **k):
+        if name == "foxglove" or name.startswith("foxglove."):
+            raise ImportError("no foxglove here")
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", no_foxglove)
+    cfg = {"supervisor": {"chassis_port": "/dev/null-x", "lift_port": "/dev/null-y",
+                          "udp_port": 0, "api_port": 0, "log_dir": str(tmp_path)}}  # fmt: skip
+    sup = Supervisor(cfg)  # live = 0 by default: starts
+    assert sup.live is None
+    sup.close()
+    cfg["supervisor"]["live"] = 1
+    with pytest.raises(SettingsError, match="foxglove-sdk"):
+        Supervisor(cfg)
+
+
+def test_recorded_mcap_has_the_topics_and_replays_like_the_csv(sim_run):
+    csv_path, mcap_path, _result = sim_run
+    with open(mcap_path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        counts = {
+            summary.channels[c].topic: n
+            for c, n in summary.statistics.channel_message_counts.items()
+        }
+        schemas = {summary.channels[c].topic: summary.schemas[summary.channels[c].schema_id].name
+                   for c in summary.channels}  # fmt: skip
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+    csv = read_log(csv_path)
+    n = {k: sum(1 for _t, kk, _r in csv.inputs if kk == k) for k in ("imu", "cmd", "cam")}
+    assert counts["/input/imu"] == n["imu"] and counts["/input/cmd"] == n["cmd"]
+    assert counts["/input/camera"] == n["cam"] and counts["/estimate/ekf"] == len(csv.estimates)
+    assert counts["/truth"] > 1000 and counts["/scene"] > 50 and counts["/robot/pose"] > 50
+    assert (
+        schemas["/scene"] == "foxglove.SceneUpdate" and schemas["/tf"] == "foxglove.FrameTransform"
+    )
+    assert json.loads(meta["holonomic-loc"]["settings"]) == csv.settings
+    rec = read_log(mcap_path)
+    assert not rec.problems and rec.model == csv.model
+    from_mcap, from_csv = replay.replay(rec), replay.replay(csv)
+    assert np.array_equal(from_mcap, from_csv)
+    assert np.array_equal(from_mcap, np.asarray(rec.estimates))
+    assert replay.main([mcap_path]) == 0
+
+
+def test_a_cut_mcap_is_read_up_to_the_cut_and_says_so(sim_run, tmp_path):
+    _csv, mcap_path, _result = sim_run
+    data = open(mcap_path, "rb").read()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    log = read_log(str(cut))
+    assert log.problems and "cut short" in log.problems[-1][1]
+    assert 0 < len(log.inputs) < len(read_log(mcap_path).inputs)
+
+
+def _read_tum(path):
+    """A tiny TUM reader: rows t x y z qx qy qz qw (s, m) -> (t, x_mm, y_mm, yaw)."""
+    rows = []
+    for line in open(path):
+        if line.strip() and not line.startswith("#"):
+            t, x, y, _z, _qx, _qy, qz, qw = map(float, line.split())
+            rows.append((t, x * 1000.0, y * 1000.0, 2 * math.atan2(qz, qw)))
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("source", ["csv", "mcap"])
+def test_tum_export_gives_the_sims_rmse(sim_run, tmp_path, source):
+    csv_path, mcap_path, result = sim_run
+    log = csv_path if source == "csv" else mcap_path
+    est_path, truth_path = tmp_path / "ekf.tum", tmp_path / "truth.tum"
+    assert export.main([log, "--format", "tum", "--out", str(est_path)]) == 0
+    assert (
+        export.main([log, "--format", "tum", "--estimator", "truth", "--out", str(truth_path)]) == 0
+    )
+    est, truth = _read_tum(est_path), _read_tum(truth_path)
+    ex = np.interp(est[:, 0], truth[:, 0], truth[:, 1])
+    ey = np.interp(est[:, 0], truth[:, 0], truth[:, 2])
+    rmse = math.sqrt(np.mean((est[:, 1] - ex) ** 2 + (est[:, 2] - ey) ** 2))
+    assert abs(rmse - result["estimators"]["ekf"]["pos_rmse_mm"]) < 0.01
+
+
+def test_thesis_csv_and_mcap_exports(sim_run, tmp_path, capsys):
+    csv_path, _mcap, _result = sim_run
+    out = tmp_path / "thesis.csv"
+    assert export.main([csv_path, "--format", "csv", "--out", str(out)]) == 0
+    lines = open(out).read().splitlines()
+    assert lines[0] == "time,event,d1,d2,d3"
+    kinds = {ln.split(",")[1] for ln in lines[1:]}
+    assert kinds == {"EKF", "GPS", "IMU"}
+    assert all(len(ln.split(",")) == 5 for ln in lines[1:])
+    m = tmp_path / "again.mcap"
+    assert export.main([csv_path, "--format", "mcap", "--out", str(m)]) == 0
+    a, b = read_log(csv_path), read_log(str(m))
+    assert a.inputs == b.inputs and a.estimates == b.estimates and len(b.truth) > 1000
+    assert (
+        export.main([csv_path, "--format", "tum", "--estimator", "camera", "--out", str(out)]) == 0
+    )
+    assert len(_read_tum(out)) == sum(1 for _t, k, _r in a.inputs if k == "cam")
+    assert export.main([str(tmp_path / "missing.csv"), "--format", "tum", "--out", str(out)]) == 2
+    assert "cannot read" in capsys.readouterr().err
