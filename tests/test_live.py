@@ -136,6 +136,9 @@ def test_live_view_serves_the_pose_and_scene_to_a_foxglove_client(live_rig):
 
 
 def test_the_layout_file_shows_only_published_topics():
+    from tools import foxglove_layout
+
+    assert open("deploy/foxglove-layout.json").read() == foxglove_layout.text()  # regenerate it
     layout = json.load(open("deploy/foxglove-layout.json"))
     text = json.dumps(layout["configById"])
     used = {t for t in scene.TOPICS if '"%s' % t in text}
