@@ -1,6 +1,11 @@
 """Supervisor latency: an IMU frame written to the lift/IMU pty -> the pose update on the API (host).
 
-python -m bench.supervisor_bench
+python -m bench.supervisor_bench [--live] [--compare]
+
+live=True: the Foxglove live view on (pi/live.py, 20 Hz) with a viewer connected and subscribed to
+every topic, reading as fast as it can (bench/live_viewer.py, its own process); mcap=True: the MCAP
+recording on as well. compare(): off and on in alternation, rounds times each (a shared machine is
+noisy), medians of the medians.
 """
 
 import math
@@ -18,14 +23,23 @@ from protocol.link import Link
 from sim.transports import PtyPair
 
 
-def bench(n=400):
+def bench(n=400, live=False, mcap=False):
     tmp = tempfile.mkdtemp(prefix="supbench-")
     chassis, lift = PtyPair(), PtyPair()
     cfg = {"supervisor": {"chassis_port": chassis.path, "lift_port": lift.path, "udp_port": 0,
                           "api_port": 0, "log_dir": tmp, "marker_id": 3}}  # fmt: skip
+    if live:  # i18
+        cfg["supervisor"].update(live=1, live_host="127.0.0.1", live_port=0)
+    if mcap:
+        cfg["supervisor"]["log_format"] = "both"
     sup = Supervisor(cfg)
     th = threading.Thread(target=sup.run, args=(60.0,), daemon=True)
     th.start()
+    viewer = None
+    if live:
+        from bench.live_viewer import Viewer
+
+        viewer = Viewer(sup.live.sinks[0].port)
     board = Link(lift.uart.write, schema.NODE_LIFT_IMU)
     q = (0.0, 0.0, math.sin(0.15), math.cos(0.15))
     udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -67,6 +81,7 @@ def bench(n=400):
         time.sleep(0.005)
         lift.uart.read()
     rt.join(5)
+    viewed = viewer.stop() if viewer is not None else None
     sup.stop()
     th.join(5)
     sup.close()
@@ -82,9 +97,38 @@ def bench(n=400):
             lat.append((recv - sent_a[i]) * 1000.0)
     lat = np.array(lat[2:])
     p99 = float(np.percentile(lat, 99))
-    return {"samples": int(len(lat)), "median_ms": float(np.median(lat)), "p99_ms": p99,
-            "max_ms": float(lat.max())}  # fmt: skip
+    r = {"samples": int(len(lat)), "median_ms": float(np.median(lat)), "p99_ms": p99,
+         "max_ms": float(lat.max())}  # fmt: skip
+    if viewed is not None:
+        r["viewer_messages"] = viewed
+    return r
+
+
+def compare(rounds=3, n=400):
+    """Latency with the live view off, on with a viewer, and on with the MCAP recording too."""
+    cases = {"off": {}, "live": {"live": True}, "live+mcap": {"live": True, "mcap": True}}
+    runs = {k: [] for k in cases}
+    for _ in range(rounds):
+        for k, kw in cases.items():
+            runs[k].append(bench(n, **kw))
+    out = {}
+    for k, rs in runs.items():
+        out[k] = {
+            m: float(np.median([r[m] for r in rs])) for m in ("median_ms", "p99_ms", "max_ms")
+        }
+        out[k]["samples"] = int(sum(r["samples"] for r in rs))
+        out[k]["runs"] = rs
+    out["live_minus_off_median_ms"] = out["live"]["median_ms"] - out["off"]["median_ms"]
+    return out
 
 
 if __name__ == "__main__":
-    print(bench())
+    import sys
+
+    if "--compare" in sys.argv[1:]:
+        r = compare()
+        for k in ("off", "live", "live+mcap"):
+            print(k, {m: round(v, 3) for m, v in r[k].items() if m != "runs"})
+        print("live - off, median: %.3f ms" % r["live_minus_off_median_ms"])
+    else:
+        print(bench(live="--live" in sys.argv[1:]))

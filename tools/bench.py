@@ -91,19 +91,22 @@ def filters(seconds):
         ["filter", "stream IMU samples/s", "predict/s", "camera update/s", "yaw update/s"],
         rows,
     )
-    from bench.supervisor_bench import bench as latency
+    from bench.supervisor_bench import compare
 
-    lat = latency()
+    lat = compare(rounds=2)  # i18: off, live view with a viewer, and live view + MCAP recording
     _table(
-        "Supervisor latency: IMU frame into the pty -> pose update on the API socket",
-        ["frames", "median ms", "p99 ms", "max ms"],
+        "Supervisor latency: IMU frame into the pty -> pose update on the API socket (medians of 2 runs)",
+        ["live view", "frames", "median ms", "p99 ms", "max ms", "viewer messages"],
         [
             [
-                lat["samples"],
-                "%.2f" % lat["median_ms"],
-                "%.2f" % lat["p99_ms"],
-                "%.2f" % lat["max_ms"],
+                k,
+                lat[k]["samples"],
+                "%.2f" % lat[k]["median_ms"],
+                "%.2f" % lat[k]["p99_ms"],
+                "%.2f" % lat[k]["max_ms"],
+                sum(r.get("viewer_messages", 0) for r in lat[k]["runs"]),
             ]
+            for k in ("off", "live", "live+mcap")
         ],
     )
     r["supervisor_latency"] = lat
