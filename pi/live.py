@@ -282,6 +282,7 @@ def open_outputs(sup, filter_settings):
     if not sinks:
         return csv, None
     pub = Publisher(sup, sinks, s.live_hz, epoch, s.live_field or None)
+    pub.event(sup.clock(), "info", "supervisor started: model %s, log %s" % (s.model, sup.log_path))
     return Tee(csv, rec, pub), pub
 
 

@@ -24,6 +24,7 @@ import numpy as np
 
 from pi import models
 from pi.eventlog import read_log
+from pi.progress import Progress
 from pi.runner import errors, run
 
 TOO_OLD_COST = 10.0  # NLL charged for a pose the filter could not fuse (behind its horizon)
@@ -133,11 +134,19 @@ def tune(problem, progress=print, maxiter=25):
 
     history = []
     x = problem.to_x(problem.base)
+    # i18: time left, from the evaluations so far: two scans (21 and ~25), two descents of at most
+    # maxiter iterations of ~n+2 evaluations (finite-difference gradient and line search)
+    n_scan = 46 if "cam_delay" in problem.names else 0
+    prog = Progress("tune", n_scan + 2 * maxiter * (len(problem.names) + 2), "evaluations")
 
     def f(v):
         val = problem.objective(v)
         history.append(val)
+        prog.count += 1
         return val if math.isfinite(val) else 1e9
+
+    def eta():
+        return " (%s)" % prog.line(prog.count).split(" (", 1)[1]
 
     def scan(x, delays):
         if "cam_delay" not in problem.names:
@@ -150,7 +159,7 @@ def tune(problem, progress=print, maxiter=25):
             v[k] = (d - lo) / (hi - lo)
             val = f(v)
             if progress:
-                progress("tune: scan cam_delay %.4f s: loss %.4f" % (d, val))
+                progress("tune: scan cam_delay %.4f s: loss %.4f%s" % (d, val, eta()))
             if val < best[0]:
                 best = (val, v[k])
         x = x.copy()
@@ -165,9 +174,10 @@ def tune(problem, progress=print, maxiter=25):
             if progress:
                 s = problem.settings(xk)
                 progress(
-                    "tune: iteration %d: loss %.4f  %s"
-                    % (it[0], history[-1], "  ".join("%s=%.4g" % (n, s[n]) for n in problem.names))
-                )
+                    "tune: iteration %d: loss %.4f  %s%s"
+                    % (it[0], history[-1], "  ".join("%s=%.4g" % (n, s[n]) for n in problem.names),
+                       eta())
+                )  # fmt: skip
 
         res = minimize(
             f,

@@ -16,7 +16,9 @@ import sys
 
 import numpy as np
 
+from pi.progress import Progress
 from sim import report, scenario
+from sim.plots import summary_plot
 
 OUT = "out"
 
@@ -131,7 +133,7 @@ def training_scenario(k, seed):
     return path
 
 
-def run_one(sc, mode, out_dir, json_path=None, plot_path=None, progress=print):
+def run_one(sc, mode, out_dir, json_path=None, plot_path=None, progress=print, live=False):
     if mode == "lockstep":
         from sim import lockstep
 
@@ -142,7 +144,7 @@ def run_one(sc, mode, out_dir, json_path=None, plot_path=None, progress=print):
     else:
         from sim import realtime
 
-        truth, log_path, status, cam_log, t_start, wall = realtime.run(sc, out_dir, progress)
+        truth, log_path, status, cam_log, t_start, wall = realtime.run(sc, out_dir, progress, live)
         save_truth(log_path, truth)
         # Scenario time: the supervisor's and the world's clocks are both monotonic; start at 0.
         truth = truth.copy()
@@ -179,8 +181,11 @@ def cmd_run(args):
 def cmd_eval(args):
     names = args.scenarios.split(",") if args.scenarios else scenario.names()
     results = []
-    for k, name in enumerate(names):
-        sc = scenario.load(name, seed=args.seed)
+    scs = [scenario.load(name, seed=args.seed) for name in names]
+    prog = Progress("eval", sum(scenario.duration(sc) for sc in scs), "s simulated")  # i18
+    for k, (name, sc) in enumerate(zip(names, scs)):
+        if k:
+            prog.done(scenario.duration(scs[k - 1]), "done: %s" % names[k - 1])
         print("eval [%d/%d] %s" % (k + 1, len(names), name), flush=True)
         d = os.path.join(args.out, name)
         results.append(
@@ -196,11 +201,13 @@ def cmd_eval(args):
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "summary.json"), "w") as f:
         json.dump(results, f, indent=1)
+    prog.done(scenario.duration(scs[-1]), "done: %s" % names[-1])
     md = report.table(results)
     with open(os.path.join(args.out, "summary.md"), "w") as f:
         f.write(md + "\n")
+    summary_plot(os.path.join(args.out, "summary.png"), results)  # i18
     print_table(results)
-    print("eval: wrote %s/summary.json, summary.md and a plot per scenario" % args.out)
+    print("eval: wrote %s/summary.json, summary.md, summary.png and a plot per scenario" % args.out)
     return 0
 
 
@@ -208,7 +215,10 @@ def cmd_record(args):
     """Record the training set for pi.tune: `runs` varied lockstep runs, logs + truth in out."""
     os.makedirs(args.out, exist_ok=True)
     logs = []
+    prog = Progress("record", args.runs, "runs")  # i18
     for k in range(args.runs):
+        if k:
+            prog.done(1)
         sc = scenario.load(training_scenario(k, args.seed or 1))
         if args.camera_latency_ms is not None:
             sc["camera"]["latency_ms"] = args.camera_latency_ms
@@ -217,6 +227,7 @@ def cmd_record(args):
         print("record [%d/%d] %s" % (k + 1, args.runs, sc["name"]), flush=True)
         r = run_one(sc, "lockstep", os.path.join(args.out, sc["name"]), progress=None)
         logs.append(r["log"])
+    prog.done(1)
     with open(os.path.join(args.out, "logs.txt"), "w") as f:
         f.write("\n".join(logs) + "\n")
     print("record: %d logs listed in %s" % (len(logs), os.path.join(args.out, "logs.txt")))
@@ -255,6 +266,7 @@ def cmd_demo(args):
         out_dir,
         os.path.join(out_dir, "result.json"),
         os.path.join(out_dir, "plot.png"),
+        live=True,  # i18: the Foxglove live view of the run
     )
     print_table([result])
     print(

@@ -58,3 +58,36 @@ def trajectory_plot(path, estimates, truth=None, camera=None, title=None, errors
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def summary_plot(path, results):
+    """`make eval`'s picture: position RMSE and yaw RMSE per scenario and estimator (bars, log axis)."""
+    names = [r["scenario"] for r in results]
+    ests = list(results[0]["estimators"]) if results else []
+    fig, axes = plt.subplots(2, 1, figsize=(max(8.0, 1.3 * len(names) + 3), 7.5), sharex=True)
+    w = 0.8 / max(1, len(ests))
+    x = np.arange(len(names))
+    for ax, key, label in (
+        (axes[0], "pos_rmse_mm", "position RMSE (mm)"),
+        (axes[1], "yaw_rmse_deg", "yaw RMSE (deg)"),
+    ):
+        for k, e in enumerate(ests):
+            v = [r["estimators"][e][key] for r in results]
+            v = [np.nan if a is None else max(a, 1e-3) for a in v]
+            bars = ax.bar(x + (k - (len(ests) - 1) / 2) * w, v, w, label=e, color=COLORS.get(e))
+            for b, a in zip(bars, v):
+                if np.isfinite(a):
+                    ax.text(b.get_x() + b.get_width() / 2, a * 1.08, "%.3g" % a, ha="center",
+                            va="bottom", fontsize=6, rotation=90)  # fmt: skip
+        ax.set_yscale("log")
+        ax.set_ylabel(label)
+        ax.grid(True, axis="y", which="both", alpha=0.3)
+    axes[0].legend(ncol=len(ests), fontsize=8, loc="upper left")
+    axes[0].set_title(
+        "Every shipped scenario in lockstep: errors against ground truth (lower is better)"
+    )
+    axes[1].set_xticks(x)
+    axes[1].set_xticklabels(names, rotation=20, ha="right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -167,8 +167,21 @@ def _free_port():
     return port
 
 
-def run(sc, out_dir, progress=print):
-    """Run a scenario in realtime; returns (truth, supervisor log path, camera stats, camera log, wall s)."""
+def _port_free(port):
+    s = socket.socket()
+    try:
+        s.bind(("127.0.0.1", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        s.close()
+
+
+def run(sc, out_dir, progress=print, live=False):
+    """Run a scenario in realtime; returns (truth, supervisor log path, camera stats, camera log, wall s).
+
+    live: the supervisor serves the Foxglove live view (port 8765 if free) and records MCAP (i18)."""
     from pi.client import Client
 
     wall0 = time.perf_counter()
@@ -216,10 +229,16 @@ def run(sc, out_dir, progress=print):
             "cam_delay": (cam["latency_ms"] + net["delay_ms"]) / 1000.0,
         }
         filt.update(sc["filter"])
+        live_cfg = ""
+        if live:  # i18: the Foxglove live view and an MCAP recording
+            live_port = 8765 if _port_free(8765) else _free_port()
+            live_cfg = 'live = 1\nlive_port = %d\nlog_format = "both"\n' % live_port
+            print("  live view: open ws://127.0.0.1:%d in Foxglove (layout: deploy/foxglove-"
+                  "layout.json)" % live_port, flush=True)  # fmt: skip
         with open(cfg_path, "w") as f:
             f.write(
                 '[supervisor]\nchassis_port = "%s"\nlift_port = "%s"\nudp_port = %d\napi_port = %d\n'
-                'marker_id = %d\nlog_dir = "%s"\nreopen_s = 0.2\n\n[filter]\n'
+                'marker_id = %d\nlog_dir = "%s"\nreopen_s = 0.2\n%s\n[filter]\n'
                 % (
                     info["chassis"],
                     info["lift_imu"],
@@ -227,6 +246,7 @@ def run(sc, out_dir, progress=print):
                     api_port,
                     rb["marker_id"],
                     os.path.join(out_dir, "logs"),
+                    live_cfg,
                 )
             )
             for k, v in filt.items():

@@ -9,7 +9,9 @@ import pathlib
 import platform
 import subprocess
 import sys
+import time
 
+from pi.progress import clock_text
 from tools.virtual_board import micropython_command
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -140,11 +142,32 @@ def main(argv=None):
     ap.add_argument("--seconds", type=float, default=1.0, help="time per measurement (s)")
     args = ap.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
-    for name in args.only or list(SECTIONS):
+    names = args.only or list(SECTIONS)
+    # i18: time left from the previous run's section times (out/bench/*.json), else from this run's
+    before = {n: _last_wall(OUT / (n + ".json")) for n in names}
+    t0 = time.monotonic()
+    for k, name in enumerate(names):
+        left = [before[n] for n in names[k:]]
+        if all(v is not None for v in left):
+            eta = "about %s left (the last run's times)" % clock_text(sum(left))
+        elif k:
+            eta = "about %s left" % clock_text((time.monotonic() - t0) * (len(names) - k) / k)
+        else:
+            eta = "time left known after this section"
+        print("bench [%d/%d] %s: %s" % (k + 1, len(names), name, eta), file=sys.stderr, flush=True)
+        t1 = time.monotonic()
         result = SECTIONS[name](args.seconds)
+        result["wall_s"] = time.monotonic() - t1
         path = OUT / (name + ".json")
         path.write_text(json.dumps(result, indent=1) + "\n")
         print("wrote", path.relative_to(ROOT))
+
+
+def _last_wall(path):
+    try:
+        return float(json.loads(path.read_text())["wall_s"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 if __name__ == "__main__":
