@@ -40,16 +40,21 @@ class Progress:
         self.t0 = clock()
         self.count = 0.0
 
-    def line(self, done, note=""):
-        """The progress line after done units (pure text)."""
+    def eta_text(self, done):
+        """'12 s elapsed, about 30 s left' after done units."""
         el = self.clock() - self.t0
         left = time_left(done, self.total, el)
-        pct = 100.0 * done / self.total if self.total else 100.0
-        unit = " " + self.unit if self.unit else ""
-        txt = "%s: %g / %g%s (%.0f %%), %s elapsed" % (
-            self.label, round(done, 1), round(self.total, 1), unit, pct, clock_text(el))  # fmt: skip
+        txt = "%s elapsed" % clock_text(el)
         if left is not None and done < self.total:
             txt += ", %s %s left" % ("at most" if self.bound else "about", clock_text(left))
+        return txt
+
+    def line(self, done, note=""):
+        """The progress line after done units (pure text)."""
+        pct = 100.0 * done / self.total if self.total else 100.0
+        unit = " " + self.unit if self.unit else ""
+        txt = "%s: %g / %g%s (%.0f %%), %s" % (
+            self.label, round(done, 1), round(self.total, 1), unit, pct, self.eta_text(done))  # fmt: skip
         return txt + (("  " + note) if note else "")
 
     def done(self, amount, note=""):

@@ -146,7 +146,7 @@ def tune(problem, progress=print, maxiter=25):
         return val if math.isfinite(val) else 1e9
 
     def eta():
-        return " (%s)" % prog.line(prog.count).split(" (", 1)[1]
+        return " (%d of ~%d evaluations, %s)" % (prog.count, prog.total, prog.eta_text(prog.count))
 
     def scan(x, delays):
         if "cam_delay" not in problem.names:

@@ -270,3 +270,18 @@ def test_thesis_csv_and_mcap_exports(sim_run, tmp_path, capsys):
     assert len(_read_tum(out)) == sum(1 for _t, k, _r in a.inputs if k == "cam")
     assert export.main([str(tmp_path / "missing.csv"), "--format", "tum", "--out", str(out)]) == 2
     assert "cannot read" in capsys.readouterr().err
+
+
+def test_eval_summary_picture(sim_run, tmp_path):
+    from sim.plots import summary_plot
+
+    _csv, _mcap, result = sim_run
+    other = json.loads(json.dumps(result))
+    other["scenario"] = "no_camera"
+    other["estimators"]["vision_only"]["pos_rmse_mm"] = None  # an estimator without estimates
+    path = tmp_path / "summary.png"
+    summary_plot(str(path), [result, other])
+    from PIL import Image
+
+    img = Image.open(path)
+    assert img.format == "PNG" and img.size[0] >= 800 and img.size[1] >= 700

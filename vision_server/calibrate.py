@@ -15,6 +15,7 @@ import os
 import cv2
 import numpy as np
 
+from pi.progress import Progress
 from vision_server.lens import Calibration, CalibrationError
 
 IMAGE_EXT = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
@@ -96,6 +97,7 @@ class Board:
 def load_views(paths, board, progress=None):
     """[(path, obj, img)] of the views where the board was found; image size (w, h)."""
     views, size = [], None
+    prog = Progress("calibrate", len(paths), "images")  # i18: time left
     for k, path in enumerate(paths):
         gray = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
         if gray is None:
@@ -113,12 +115,13 @@ def load_views(paths, board, progress=None):
         found = board.find(gray)
         if progress:
             progress(
-                "[%d/%d] %s: %s"
+                "[%d/%d] %s: %s  (%s)"
                 % (
                     k + 1,
                     len(paths),
                     os.path.basename(path),
                     "%d points" % len(found[0]) if found else "board not found",
+                    prog.eta_text(k + 1),
                 )
             )
         if found is not None:
