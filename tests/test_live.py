@@ -285,3 +285,74 @@ def test_eval_summary_picture(sim_run, tmp_path):
 
     img = Image.open(path)
     assert img.format == "PNG" and img.size[0] >= 800 and img.size[1] >= 700
+
+
+async def _stalled_viewer(port, stall_s, hold):
+    """A slow viewer: a 4 KiB receive buffer and a queue of one message; it subscribes to everything,
+    reads nothing for stall_s (while hold() runs in a thread), then drains what still comes: the
+    number of data messages it received."""
+    sock = socket.create_connection(("127.0.0.1", port))
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    async with websockets.connect(
+        "ws://127.0.0.1:%d" % port, sock=sock, subprotocols=SUBPROTOCOLS, max_size=None,
+        max_queue=1, close_timeout=1,
+    ) as ws:  # fmt: skip
+        while True:
+            msg = json.loads(await ws.recv())
+            if msg.get("op") == "advertise":
+                subs = [
+                    {"id": k + 1, "channelId": ch["id"]} for k, ch in enumerate(msg["channels"])
+                ]
+                await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                break
+        await asyncio.get_running_loop().run_in_executor(None, hold, stall_s)
+        n = 0
+        while True:
+            try:
+                raw = await asyncio.wait_for(ws.recv(), 1.0)
+            except TimeoutError:
+                return n
+            n += isinstance(raw, bytes)
+
+
+def test_a_slow_viewer_loses_messages_and_never_holds_the_loop(tmp_path):
+    chassis, lift = FakeBoard(schema.NODE_CHASSIS), FakeBoard(schema.NODE_LIFT_IMU)
+    hz = 50.0
+    cfg = {"supervisor": {"chassis_port": chassis.pty.path, "lift_port": lift.pty.path,
+                          "udp_port": 0, "api_port": 0, "log_dir": str(tmp_path), "marker_id": 3,
+                          "live": 1, "live_host": "127.0.0.1", "live_port": 0, "live_hz": hz,
+                          "live_backlog": 8}}  # fmt: skip
+    sup = Supervisor(cfg)
+    th = threading.Thread(target=sup.run, args=(20.0,), daemon=True)
+    th.start()
+    try:
+        udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        threading.Thread(target=_stream_imu, args=(lift, 4.0), daemon=True).start()
+        # a long planned path makes each /scene message ~100 kB: far more than the viewer takes
+        sup.live.set_targets([(100.0 * k, 50.0 * k, 0.0) for k in range(1, 20)],
+                             [(10.0 * k, 5.0 * k) for k in range(1000)])  # fmt: skip
+        seen = {}
+
+        def hold(stall_s):
+            t_end = time.monotonic() + stall_s
+            f0, k = sup.live.frames, 0
+            while time.monotonic() < t_end:
+                _poses(sup, udp, 1, 100 + k, key=None)
+                k += 1
+                time.sleep(1 / 30)
+            seen["frames"] = sup.live.frames - f0
+
+        f_start = sup.live.frames
+        got = asyncio.run(_stalled_viewer(sup.live.sinks[0].port, 2.0, hold))
+        published = (sup.live.frames - f_start) * 5  # at least 5 topics a frame once the pose runs
+        # the loop went on publishing at its rate while the viewer slept (it was not held) ...
+        assert seen["frames"] >= 0.5 * hz * 2.0
+        # ... and the viewer got a small part of it: the rest was dropped, not queued
+        assert got < 0.2 * published, (got, published)
+        assert sup.counters["poses"] >= 30, (got, published, seen)
+    finally:
+        sup.stop()
+        th.join(5)
+        sup.close()
+        chassis.pty.close()
+        lift.pty.close()
