@@ -128,7 +128,7 @@ def render(path, out, at=None):
     robot = next((e for e in sc["entities"] if e["id"] == "robot"), None)
     if robot is not None:  # inset: the covariance ellipse at its true size
         p = robot["cubes"][0]["pose"]["position"]
-        ins = ax.inset_axes([0.70, 0.66, 0.29, 0.33], zorder=10)
+        ins = fig.add_axes([0.43, 0.06, 0.14, 0.25])
         ins.set_facecolor("#20242c")
         pts = robot["lines"][0]["points"]
         ell = np.array([(q["x"], q["y"]) for q in pts + pts[:1]])
@@ -148,14 +148,14 @@ def render(path, out, at=None):
             color="#ddd",
             fontsize=7,
         )
-    logax = fig.add_subplot(gs[4:, 0])
+    logax = fig.add_axes([0.03, 0.05, 0.38, 0.26])
     logax.axis("off")
     logax.set_title("Log  /log", color="#ddd", fontsize=9, loc="left")
     lines = [m for t, m in data["/log"] if t <= t_at][-8:]
     names = {1: "DEBUG", 2: "INFO", 3: "WARN", 4: "ERROR", 5: "FATAL"}
     cols = {2: "#9fc", 3: "#fd6", 4: "#f77"}
     for k, m in enumerate(lines):
-        ts = m["timestamp"]["sec"] + m["timestamp"]["nsec"] / 1e9 - t0
+        ts = max(0.0, m["timestamp"]["sec"] + m["timestamp"]["nsec"] / 1e9 - t0)
         logax.text(0.0, 0.9 - k * 0.12, "%8.2f s  %-5s  %s" % (ts, names.get(m["level"], "?"), m["message"]),
                    color=cols.get(m["level"], "#ccc"), family="monospace", fontsize=8,
                    transform=logax.transAxes)  # fmt: skip
