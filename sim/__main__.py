@@ -1,7 +1,7 @@
 """Software-in-the-loop simulator (host).
 
     python -m sim run --scenario thesis_complex [--seed N] [--mode lockstep|realtime]
-                      [--json OUT.json] [--plot OUT.png]
+                      [--json OUT.json] [--plot OUT.png] [--live]
     python -m sim eval [--scenarios a,b] [--out out/eval]     every shipped scenario, one table
     python -m sim list                                         the shipped scenarios
     python -m sim demo                                         what `make demo` runs
@@ -164,6 +164,10 @@ def print_table(results):
 
 
 def cmd_run(args):
+    if args.live and args.mode != "realtime":
+        print("sim: --live needs --mode realtime (lockstep runs record the scene in MCAP instead)",
+              file=sys.stderr)  # fmt: skip
+        return 2
     sc = scenario.load(args.scenario, seed=args.seed)
     out_dir = os.path.join(OUT, "sim", sc["name"])
     json_path = args.json or os.path.join(out_dir, "result.json")
@@ -172,7 +176,7 @@ def cmd_run(args):
         "sim: %s (%s), seed %d, %s mode, %.1f s"
         % (sc["name"], sc["description"], sc["seed"], args.mode, scenario.duration(sc))
     )
-    result = run_one(sc, args.mode, out_dir, json_path, plot_path)
+    result = run_one(sc, args.mode, out_dir, json_path, plot_path, live=args.live)
     print_table([result])
     print("sim: wrote %s and %s (%.1f s wall)" % (json_path, plot_path, result["wall_s"]))
     return 0
@@ -289,6 +293,7 @@ def main(argv=None):
     r.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     r.add_argument("--json")
     r.add_argument("--plot")
+    r.add_argument("--live", action="store_true", help="realtime: serve the Foxglove live view")
     e = sub.add_parser("eval", help="every shipped scenario in lockstep, one table")
     e.add_argument("--scenarios", help="comma-separated names (default: all shipped)")
     e.add_argument("--seed", type=int)
