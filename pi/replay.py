@@ -39,7 +39,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("log", help="event log written by the supervisor or the simulator")
+    ap.add_argument("log", help="event log (.csv) or MCAP recording (.mcap) of a run")  # i18
     ap.add_argument("--model", choices=models.MODELS, help="estimator to run (default: the log's)")
     ap.add_argument("--config", help="TOML file whose [filter] or [thesis] section overrides")
     ap.add_argument("--out", help="write the new estimates as CSV (t, x, y, theta)")

@@ -4,6 +4,7 @@ with the mcap package, replay from MCAP bit for bit, TUM export against the sim'
 import asyncio
 import json
 import math
+import os
 import socket
 import struct
 import threading
@@ -183,6 +184,22 @@ def test_live_view_off_needs_no_foxglove_and_on_without_it_is_a_clear_error(tmp_
     sup.close()
     cfg["supervisor"]["live"] = 1
     with pytest.raises(SettingsError, match="foxglove-sdk"):
+        Supervisor(cfg)
+
+
+def test_mcap_only_logging_and_a_bad_format_setting(tmp_path):
+    cfg = {"supervisor": {"chassis_port": "/dev/null-x", "lift_port": "/dev/null-y",
+                          "udp_port": 0, "api_port": 0, "log_dir": str(tmp_path),
+                          "log_format": "mcap"}}  # fmt: skip
+    sup = Supervisor(cfg)
+    sup.datagram(b"garbage", 0.0)  # rejected, nothing logged
+    sup.close()
+    assert sup.log_path.endswith(".mcap") and sorted(os.listdir(tmp_path)) == [
+        os.path.basename(sup.log_path)]  # fmt: skip
+    log = read_log(sup.log_path)
+    assert not log.problems and log.model == "ekf" and log.inputs == []
+    cfg["supervisor"]["log_format"] = "xml"
+    with pytest.raises(SettingsError, match="log_format"):
         Supervisor(cfg)
 
 
