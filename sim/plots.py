@@ -77,9 +77,13 @@ def summary_plot(path, results):
             bars = ax.bar(x + (k - (len(ests) - 1) / 2) * w, v, w, label=e, color=COLORS.get(e))
             for b, a in zip(bars, v):
                 if np.isfinite(a):
-                    ax.text(b.get_x() + b.get_width() / 2, a * 1.08, "%.3g" % a, ha="center",
-                            va="bottom", fontsize=6, rotation=90)  # fmt: skip
+                    ax.text(b.get_x() + b.get_width() / 2, a * 1.08, "%.0f" % a if a >= 100 else "%.3g" % a,
+                            ha="center", va="bottom", fontsize=6, rotation=90)  # fmt: skip
         ax.set_yscale("log")
+        top = [r["estimators"][e][key] for r in results for e in ests]
+        top = [a for a in top if a is not None]
+        if top:
+            ax.set_ylim(top=max(top) * 6.0)  # room for the labels
         ax.set_ylabel(label)
         ax.grid(True, axis="y", which="both", alpha=0.3)
     axes[0].legend(ncol=len(ests), fontsize=8, loc="upper left")
