@@ -79,6 +79,9 @@ class McapSink:
     def write(self, topic, schema_name, t_ns, data):
         self.rec.write(topic, schema_name, t_ns / 1e9 - self.rec.epoch, data)
 
+    def drain(self):
+        self.rec.drain()
+
     def close(self):
         pass
 
@@ -178,6 +181,9 @@ class Publisher:
             for s in sinks:
                 if s.wants("/log"):
                     s.write("/log", scene.TOPICS["/log"], t_ns, data)
+        for s in sinks:  # the recording's queue (inputs, estimates, this frame) to the file
+            if isinstance(s, McapSink):
+                s.drain()
         self.frames += 1
 
     def _scene(self, now):

@@ -33,6 +33,7 @@ INPUTS = {
 ESTIMATE = ("/estimate/ekf", "holonomic.Estimate", ("t", "x", "y", "theta"))
 TRUTH = ("/truth", "holonomic.Truth", ("t", "x", "y", "theta"))
 KIND_TOPIC = {v[2]: k for k, v in INPUTS.items()}
+PENDING_MAX = 4096  # queued messages written at once when nothing drains the queue sooner
 
 
 def json_schema(name, fields=None):
@@ -70,6 +71,8 @@ class McapLog:
         self.seq = 0
         self.rows = 0
         self.counts = {}  # topic -> messages written
+        self._formats = {}
+        self._pending = []  # (topic, schema name, t, data, fields) not yet written
 
     def channel(self, topic, schema_name, fields=None):
         """The channel id of topic (registered on first use)."""
@@ -86,19 +89,34 @@ class McapLog:
         return cid
 
     def write(self, topic, schema_name, t, data, fields=None):
-        """One message: data (bytes, JSON) on topic at log time t (s, log clock)."""
-        cid = self.channel(topic, schema_name, fields)
-        ns = max(0, int(round((t + self.epoch) * 1e9)))
-        self._w.add_message(cid, log_time=ns, data=data, publish_time=ns, sequence=self.rows)
-        self.rows += 1
-        self.counts[topic] = self.counts.get(topic, 0) + 1
+        """One message: data (bytes, JSON) on topic at log time t (s, log clock). Queued: drain()
+        writes the queue (the live view's periodic work does), so the IMU -> pose path only
+        formats the message; the queue is drained by itself past PENDING_MAX messages."""
+        self._pending.append((topic, schema_name, t, data, fields))
+        if len(self._pending) >= PENDING_MAX:
+            self.drain()
+
+    def drain(self):
+        """Write the queued messages to the file."""
+        pending, self._pending = self._pending, []
+        for topic, schema_name, t, data, fields in pending:
+            cid = self.channel(topic, schema_name, fields)
+            ns = max(0, int(round((t + self.epoch) * 1e9)))
+            self._w.add_message(cid, log_time=ns, data=data, publish_time=ns, sequence=self.rows)
+            self.rows += 1
+            self.counts[topic] = self.counts.get(topic, 0) + 1
 
     def _input(self, topic, schema_name, fields, values):
-        msg = {"seq": self.seq}
-        for f, v in zip(fields, values):
-            msg[f] = float(v)
+        fmt = self._formats.get(topic)
+        if fmt is None:  # '{"seq":%d,"t":%r,...}': repr() of a float is what json writes
+            fmt = '{"seq":%d,' + ",".join('"%s":%%r' % f for f in fields) + "}"
+            self._formats[topic] = fmt
+        vals = tuple(
+            float(v) for v in values
+        )  # nan/inf make an invalid message: read_mcap skips it
+        data = (fmt % ((self.seq,) + vals)).encode()
         self.seq += 1
-        self.write(topic, schema_name, msg["t"], dumps(msg), fields)
+        self.write(topic, schema_name, vals[0], data, fields)
 
     def imu(self, t, ax, ay, yaw):
         self._input("/input/imu", "holonomic.ImuInput", INPUTS["/input/imu"][1], (t, ax, ay, yaw))
@@ -122,10 +140,12 @@ class McapLog:
             self.write(topic, name, msg["t"], dumps(msg), fields)
 
     def flush(self):
+        self.drain()
         self._f.flush()
 
     def close(self):
         if not self._f.closed:
+            self.drain()
             self._w.finish()
             self._f.close()
 
