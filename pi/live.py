@@ -94,7 +94,12 @@ class Publisher:
         self.sinks = sinks
         self.period = 1.0 / hz
         self.epoch = epoch_s
-        self.field = scene.read_field(field or DEFAULT_FIELD)
+        try:
+            self.field = scene.read_field(field or DEFAULT_FIELD)
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise SettingsError(
+                "[supervisor] live_field %s: %s" % (field or DEFAULT_FIELD, e)
+            ) from None
         self.targets = None  # motion control: [(x, y, theta)] and the planned path [(x, y)]
         self.path = None
         self._next = 0.0
@@ -265,6 +270,7 @@ def open_outputs(sup, filter_settings):
     model_settings = filter_settings
     epoch = time.time() - sup.clock() if sup.clock is time.monotonic else 0.0
     csv = rec = None
+    sinks = []
     base = sup.log_path[:-4]
     sup.mcap_path = sup.recorder = None
     try:
@@ -275,19 +281,18 @@ def open_outputs(sup, filter_settings):
             rec = sup.recorder = McapLog(sup.mcap_path, s.model, model_settings, epoch)
             if csv is None:
                 sup.log_path = sup.mcap_path
-        sinks = []
         if s.live:
             sinks.append(FoxgloveSink(s.live_host, s.live_port, s.live_backlog))
         if rec is not None:
             sinks.append(McapSink(rec))
-    except BaseException:
-        for g in (csv, rec):
+        if not sinks:
+            return csv, None
+        pub = Publisher(sup, sinks, s.live_hz, epoch, s.live_field or None)
+    except BaseException:  # leave nothing open: the server stopped, the files closed
+        for g in sinks + [csv, rec]:
             if g is not None:
                 g.close()
         raise
-    if not sinks:
-        return csv, None
-    pub = Publisher(sup, sinks, s.live_hz, epoch, s.live_field or None)
     pub.event(sup.clock(), "info", "supervisor started: model %s, log %s" % (s.model, sup.log_path))
     return Tee(csv, rec, pub), pub
 

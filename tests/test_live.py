@@ -201,6 +201,13 @@ def test_mcap_only_logging_and_a_bad_format_setting(tmp_path):
     cfg["supervisor"]["log_format"] = "xml"
     with pytest.raises(SettingsError, match="log_format"):
         Supervisor(cfg)
+    bad = tmp_path / "field.toml"
+    bad.write_text("not toml at all\n")
+    cfg["supervisor"].update(log_format="mcap", log_dir=str(tmp_path / "b"), live_field=str(bad))
+    with pytest.raises(SettingsError, match="live_field"):
+        Supervisor(cfg)
+    (left,) = os.listdir(tmp_path / "b")  # the recording it had opened is closed, and readable
+    assert not read_log(str(tmp_path / "b" / left)).problems
 
 
 def test_recorded_mcap_has_the_topics_and_replays_like_the_csv(sim_run):
