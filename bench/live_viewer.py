@@ -8,6 +8,7 @@ real viewer on another machine would be (a thread would compete for the supervis
 
 import asyncio
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -51,10 +52,12 @@ class Viewer:
     """The viewer process on ws://127.0.0.1:port; stop() returns the data messages it received."""
 
     def __init__(self, port):
+        # at nice 19: on the robot the viewer is a laptop, not a competitor for the Pi's cores
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "bench.live_viewer", str(port)],
             stdout=subprocess.PIPE,
             text=True,
+            preexec_fn=lambda: os.nice(19),
         )
         line = self.proc.stdout.readline()
         if line.strip() != "subscribed":

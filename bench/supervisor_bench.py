@@ -1,11 +1,11 @@
 """Supervisor latency: an IMU frame written to the lift/IMU pty -> the pose update on the API (host).
 
-python -m bench.supervisor_bench [--live] [--compare]
+python -m bench.supervisor_bench [--live] [--compare]      (--compare: 7 rounds, ~2 min)
 
 live=True: the Foxglove live view on (pi/live.py, 20 Hz) with a viewer connected and subscribed to
 every topic, reading as fast as it can (bench/live_viewer.py, its own process); mcap=True: the MCAP
 recording on as well. compare(): off and on in alternation, rounds times each (a shared machine is
-noisy), medians of the medians.
+noisy): median, p99 and max of all the runs' frames pooled, and the best run's median.
 """
 
 import math
@@ -98,7 +98,7 @@ def bench(n=400, live=False, mcap=False):
     lat = np.array(lat[2:])
     p99 = float(np.percentile(lat, 99))
     r = {"samples": int(len(lat)), "median_ms": float(np.median(lat)), "p99_ms": p99,
-         "max_ms": float(lat.max())}  # fmt: skip
+         "max_ms": float(lat.max()), "latencies_ms": [float(v) for v in lat]}  # fmt: skip
     if viewed is not None:
         r["viewer_messages"] = viewed
     return r
@@ -113,11 +113,10 @@ def compare(rounds=3, n=400):
             runs[k].append(bench(n, **kw))
     out = {}
     for k, rs in runs.items():
-        out[k] = {
-            m: float(np.median([r[m] for r in rs])) for m in ("median_ms", "p99_ms", "max_ms")
-        }
-        out[k]["samples"] = int(sum(r["samples"] for r in rs))
-        out[k]["runs"] = rs
+        pooled = np.concatenate([r.pop("latencies_ms") for r in rs])
+        out[k] = {"median_ms": float(np.median(pooled)), "p99_ms": float(np.percentile(pooled, 99)),
+                  "max_ms": float(pooled.max()), "samples": int(len(pooled)),
+                  "best_run_median_ms": float(min(r["median_ms"] for r in rs)), "runs": rs}  # fmt: skip
     out["live_minus_off_median_ms"] = out["live"]["median_ms"] - out["off"]["median_ms"]
     return out
 
@@ -126,9 +125,10 @@ if __name__ == "__main__":
     import sys
 
     if "--compare" in sys.argv[1:]:
-        r = compare()
+        r = compare(rounds=7)
         for k in ("off", "live", "live+mcap"):
-            print(k, {m: round(v, 3) for m, v in r[k].items() if m != "runs"})
+            print(k, {m: round(v, 3) for m, v in r[k].items() if m != "runs"},
+                  "run medians", [round(x["median_ms"], 3) for x in r[k]["runs"]])  # fmt: skip
         print("live - off, median: %.3f ms" % r["live_minus_off_median_ms"])
     else:
         print(bench(live="--live" in sys.argv[1:]))

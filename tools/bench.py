@@ -97,7 +97,7 @@ def filters(seconds):
 
     lat = compare(rounds=2)  # i18: off, live view with a viewer, and live view + MCAP recording
     _table(
-        "Supervisor latency: IMU frame into the pty -> pose update on the API socket (medians of 2 runs)",
+        "Supervisor latency: IMU frame into the pty -> pose update on the API socket (2 runs pooled)",
         ["live view", "frames", "median ms", "p99 ms", "max ms", "viewer messages"],
         [
             [
