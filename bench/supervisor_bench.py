@@ -4,6 +4,7 @@ python -m bench.supervisor_bench              latency: IMU frame on the pty -> p
 python -m bench.supervisor_bench nosend       the same with a client that only listens
 python -m bench.supervisor_bench hardening [--nice -10]
                                               floods, a 1 MB request burst, latency while sending
+python -m bench.supervisor_bench --compare    live view off / on with a viewer / on + MCAP (~2 min)
 
 Latency: an IMU frame written to the lift/IMU pty -> the pose update a subscriber receives (the
 client also sends a pose request every 20 ms, so Nagle/delayed ACK would show).
@@ -12,6 +13,10 @@ a flooder process sends 50k datagrams/s to 127.0.0.1 for FLOOD_S seconds (forged
 replays of one of our datagrams); then one client writes 1 MB of `{}\\n`. Figures: the longest gap
 between chassis commands (the board times out at 200 ms), IMU samples fused / sent, our camera
 poses fused / sent.
+Live view: live=True turns the Foxglove live view on (pi/live.py, 20 Hz) with a viewer connected and
+subscribed to every topic, reading as fast as it can (bench/live_viewer.py, its own process);
+mcap=True records MCAP as well. compare(): off and on in alternation (a shared machine is noisy):
+median, p99 and max of all the runs' frames pooled, and the best run's median.
 """
 
 import math
@@ -37,15 +42,20 @@ FLOOD_S = 2.0  # s per flood kind
 BURST_BYTES = 1 << 20
 
 
-def bench(n=400, sending=True, process=False):
+def bench(n=400, sending=True, process=False, live=False, mcap=False):
     """IMU frame -> pose latency; sending: the client also sends requests; process: the
-    supervisor runs as `python -m pi.supervisor` (as deployed) instead of a thread here."""
+    supervisor runs as `python -m pi.supervisor` (as deployed) instead of a thread here; live, mcap:
+    the live view on with a viewer, the MCAP recording on (thread mode only)."""
     tmp = tempfile.mkdtemp(prefix="supbench-")
     chassis, lift = PtyPair(), PtyPair()
     cfg = {"supervisor": {"chassis_port": chassis.path, "lift_port": lift.path, "udp_port": 0,
                           "api_port": 0, "log_dir": tmp, "marker_id": 3,
                           "insecure_udp": True}}  # fmt: skip
-    proc = None
+    if live:
+        cfg["supervisor"].update(live=1, live_host="127.0.0.1", live_port=0)
+    if mcap:
+        cfg["supervisor"]["log_format"] = "both"
+    proc = viewer = None
     if process:
         from tools.faults import ROOT, free_port
 
@@ -64,6 +74,10 @@ def bench(n=400, sending=True, process=False):
         th = threading.Thread(target=sup.run, args=(60.0,), daemon=True)
         th.start()
         udp_addr, api_addr = sup.udp.getsockname(), ("127.0.0.1", sup.api.getsockname()[1])
+        if live:
+            from bench.live_viewer import Viewer
+
+            viewer = Viewer(sup.live.sinks[0].port)
     board = Link(lift.uart.write, schema.NODE_LIFT_IMU)
     q = (0.0, 0.0, math.sin(0.15), math.cos(0.15))
     udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -124,6 +138,7 @@ def bench(n=400, sending=True, process=False):
         chassis.uart.read()
     rt.join(5)
     done.set()
+    viewed = viewer.stop() if viewer is not None else None
     if proc is not None:
         proc.terminate()
         proc.wait(10)
@@ -143,9 +158,30 @@ def bench(n=400, sending=True, process=False):
             lat.append((recv - sent_a[i]) * 1000.0)
     lat = np.array(lat[2:])
     p99 = float(np.percentile(lat, 99))
-    return {"samples": int(len(lat)), "median_ms": float(np.median(lat)), "p99_ms": p99,
-            "max_ms": float(lat.max()), "client_sending": sending,
-            "supervisor": "process" if process else "thread"}  # fmt: skip
+    r = {"samples": int(len(lat)), "median_ms": float(np.median(lat)), "p99_ms": p99,
+         "max_ms": float(lat.max()), "client_sending": sending,
+         "supervisor": "process" if process else "thread",
+         "latencies_ms": [float(v) for v in lat]}  # fmt: skip
+    if viewed is not None:
+        r["viewer_messages"] = viewed
+    return r
+
+
+def compare(rounds=3, n=400):
+    """Latency with the live view off, on with a viewer, and on with the MCAP recording too."""
+    cases = {"off": {}, "live": {"live": True}, "live+mcap": {"live": True, "mcap": True}}
+    runs = {k: [] for k in cases}
+    for _ in range(rounds):
+        for k, kw in cases.items():
+            runs[k].append(bench(n, sending=False, **kw))
+    out = {}
+    for k, rs in runs.items():
+        pooled = np.concatenate([r.pop("latencies_ms") for r in rs])
+        out[k] = {"median_ms": float(np.median(pooled)), "p99_ms": float(np.percentile(pooled, 99)),
+                  "max_ms": float(pooled.max()), "samples": int(len(pooled)),
+                  "best_run_median_ms": float(min(r["median_ms"] for r in rs)), "runs": rs}  # fmt: skip
+    out["live_minus_off_median_ms"] = out["live"]["median_ms"] - out["off"]["median_ms"]
+    return out
 
 
 # ---- hardening -------------------------------------------------------------------------------
@@ -344,6 +380,7 @@ def hardening(nice=0):
         boards.close()
     for process in (True, False):
         lat = bench(600, sending=True, process=process)
+        lat.pop("latencies_ms")
         rows.append(("latency_sending_" + lat["supervisor"], "p99 <= 5 ms",
                      "median %.2f ms, p99 %.2f ms, max %.1f ms (%d poses)" % (
                          lat["median_ms"], lat["p99_ms"], lat["max_ms"], lat["samples"]),
@@ -359,6 +396,14 @@ if __name__ == "__main__":
 
         nice = int(sys.argv[3]) if sys.argv[2:3] == ["--nice"] else 0
         _table([(n, e, o, "PASS" if ok else "FAIL") for n, e, o, ok in hardening(nice)])
+    elif "--compare" in sys.argv[1:]:
+        r = compare(rounds=7)
+        for k in ("off", "live", "live+mcap"):
+            print(k, {m: round(v, 3) for m, v in r[k].items() if m != "runs"},
+                  "run medians", [round(x["median_ms"], 3) for x in r[k]["runs"]])  # fmt: skip
+        print("live - off, median: %.3f ms" % r["live_minus_off_median_ms"])
     else:
-        print(bench(sending=sys.argv[1:2] != ["nosend"]))
+        r = bench(sending=sys.argv[1:2] != ["nosend"], live="--live" in sys.argv[1:])
+        r.pop("latencies_ms")
+        print(r)
     os._exit(0)

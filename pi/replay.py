@@ -51,7 +51,7 @@ def main(argv=None):
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    ap.add_argument("log", help="event log written by the supervisor or the simulator")
+    ap.add_argument("log", help="event log (.csv) or MCAP recording (.mcap) of a run")  # i18
     ap.add_argument("--model", choices=models.MODELS, help="estimator to run (default: the log's)")
     ap.add_argument(
         "--config",

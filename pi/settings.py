@@ -115,6 +115,14 @@ SUPERVISOR = (
     ("health_s", 5.0, 0.5, 600.0, "s", "period of the health summary line on stdout (the journal)"),
     ("camera_warn_s", 1.0, 0.1, 60.0, "s", "warn when our camera pose has been silent this long"),
     ("imu_warn_hz", 100.0, 1.0, 2000.0, "Hz", "warn when the IMU rate over the last second falls below this"),
+    # i18: live view and MCAP recordings (pi/live.py, pi/mcap_log.py)
+    ("log_format", "csv", None, None, "", "csv | mcap | both: the event log's file format(s)"),
+    ("live", 0, 0, 1, "0/1", "1: serve the Foxglove live view (needs the foxglove-sdk package)"),
+    ("live_host", "0.0.0.0", None, None, "", "live view WebSocket address"),
+    ("live_port", 8765, 0, 65535, "", "live view WebSocket port, ws://HOST:PORT (0: any free)"),
+    ("live_hz", 20.0, 1.0, 100.0, "Hz", "rate of the scene, pose and time series (live and MCAP)"),
+    ("live_backlog", 64, 1, 100000, "messages", "queue per viewer; a slow viewer loses the oldest"),
+    ("live_field", "", None, None, "", "field TOML for the table markers; '' = the 2025/26 rules"),
 )
 MOTION = (
     # Mirrors of the chassis board's geometry and wheel limit (firmware/chassis_esp32/chassis_settings.py):
@@ -192,6 +200,8 @@ def supervisor_settings(overrides=None):
     s = section(SUPERVISOR, overrides, "supervisor")
     if s.model not in MODELS:
         raise SettingsError("[supervisor] setting model must be one of %s" % ", ".join(MODELS))
+    if s.log_format not in ("csv", "mcap", "both"):
+        raise SettingsError("[supervisor] setting log_format must be csv, mcap or both")
     return s
 
 

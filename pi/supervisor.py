@@ -25,10 +25,9 @@ import socket
 import sys
 import time
 
-from pi import api, models, motion, motion_api
+from pi import api, live, models, motion, motion_api
 from pi.api import ApiError
 from pi.ekf import yaw_from_quaternion
-from pi.eventlog import EventLog
 from pi.health import Health
 from pi.links import BoardPort, ClockMap
 from pi.runner import feed
@@ -108,7 +107,8 @@ class Supervisor:
         self.log_path = os.path.join(s.log_dir, "run-%s-%d.csv" % (stamp, os.getpid()))
         if os.path.exists(self.log_path):
             self.log_path = self.log_path[:-4] + "-%d.csv" % time.time_ns()
-        self.log = EventLog(self.log_path, s.model, models.settings_dict(fs), s.log_flush_s)
+        # i18: the CSV and/or MCAP log and the Foxglove live view, from settings (pi/live.py)
+        self.log, self.live = live.open_outputs(self, models.settings_dict(fs))
         self.sel = selectors.DefaultSelector()
         self.udp = self.api = None
         if sockets:
@@ -154,6 +154,8 @@ class Supervisor:
             self.chassis.link.send(schema.CHASSIS_CMD, (0, 0, 0.0))  # leave the robot still
         for p in (self.chassis, self.lift):
             p.close()
+        if self.live is not None:  # i18
+            self.live.close()
         self.log.close()
         for c in self.clients:
             c.sock.close()
@@ -346,6 +348,8 @@ class Supervisor:
             if self.chassis.up:
                 feed(self.filter, "cmd", (now,) + tuple(self.expected), self.log)
             self._motion_events()  # motion (issue 16)
+        if self.live is not None:  # the live view / MCAP scene, rate-limited inside
+            self.live.update(now)
         for c in list(self.clients):
             if c.sub_period is not None and now >= c.sub_next:
                 c.sub_next = now + c.sub_period
@@ -595,9 +599,10 @@ def main(argv=None):
         return 2
     signal.signal(signal.SIGTERM, sup.stop)
     signal.signal(signal.SIGINT, sup.stop)
-    print("supervisor: running; API on %s:%d, camera on UDP %s:%d (%s), log %s" % (
+    print("supervisor: running; API on %s:%d, camera on UDP %s:%d (%s), log %s, %s" % (
         sup.s.api_host, sup.api.getsockname()[1], sup.s.udp_bind, sup.udp.getsockname()[1],
-        "HMAC key" if sup.validator.key else "UNSIGNED, insecure_udp", sup.log_path), flush=True)  # fmt: skip
+        "HMAC key" if sup.validator.key else "UNSIGNED, insecure_udp", sup.log_path,
+        live.describe(sup)), flush=True)  # fmt: skip
     try:
         sup.run(args.duration)
     finally:

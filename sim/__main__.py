@@ -1,7 +1,7 @@
 """Software-in-the-loop simulator (host).
 
     python -m sim run --scenario thesis_complex [--seed N] [--mode lockstep|realtime]
-                      [--json OUT.json] [--plot OUT.png]
+                      [--json OUT.json] [--plot OUT.png] [--live]
     python -m sim eval [--scenarios a,b] [--out out/eval]     every shipped scenario, one table
     python -m sim list                                         the shipped scenarios
     python -m sim demo                                         what `make demo` runs
@@ -18,6 +18,8 @@ try:
     import matplotlib  # noqa: F401 - the plots; checked here so the hint comes first
     import numpy as np
 
+    from pi.plots import summary_plot
+    from pi.progress import Progress
     from sim import kidnap, report, scenario
 except ModuleNotFoundError as _e:
     sys.exit(
@@ -139,7 +141,7 @@ def training_scenario(k, seed):
     return path
 
 
-def run_one(sc, mode, out_dir, json_path=None, plot_path=None, progress=print):
+def run_one(sc, mode, out_dir, json_path=None, plot_path=None, progress=print, live=False):
     if mode == "lockstep":
         from sim import lockstep
 
@@ -153,7 +155,7 @@ def run_one(sc, mode, out_dir, json_path=None, plot_path=None, progress=print):
         from sim import realtime
 
         truth, log_path, status, cam_log, t_start, wall, motion = realtime.run(
-            sc, out_dir, progress
+            sc, out_dir, progress, live
         )
         save_truth(log_path, truth)
         # Scenario time: the supervisor's and the world's clocks are both monotonic; start at 0.
@@ -177,6 +179,10 @@ def print_table(results):
 
 
 def cmd_run(args):
+    if args.live and args.mode != "realtime":
+        print("sim: --live needs --mode realtime (lockstep runs record the scene in MCAP instead)",
+              file=sys.stderr)  # fmt: skip
+        return 2
     sc = scenario.load(args.scenario, seed=args.seed)
     out_dir = os.path.join(OUT, "sim", sc["name"])
     json_path = args.json or os.path.join(out_dir, "result.json")
@@ -185,7 +191,7 @@ def cmd_run(args):
         "sim: %s (%s), seed %d, %s mode, %.1f s"
         % (sc["name"], sc["description"], sc["seed"], args.mode, scenario.duration(sc))
     )
-    result = run_one(sc, args.mode, out_dir, json_path, plot_path)
+    result = run_one(sc, args.mode, out_dir, json_path, plot_path, live=args.live)
     print_table([result])
     print("sim: wrote %s and %s (%.1f s wall)" % (json_path, plot_path, result["wall_s"]))
     return 0
@@ -194,8 +200,11 @@ def cmd_run(args):
 def cmd_eval(args):
     names = args.scenarios.split(",") if args.scenarios else scenario.names()
     results = []
-    for k, name in enumerate(names):
-        sc = scenario.load(name, seed=args.seed)
+    scs = [scenario.load(name, seed=args.seed) for name in names]
+    prog = Progress("eval", sum(scenario.duration(sc) for sc in scs), "s simulated")  # i18
+    for k, (name, sc) in enumerate(zip(names, scs)):
+        if k:
+            prog.done(scenario.duration(scs[k - 1]), "done: %s" % names[k - 1])
         print("eval [%d/%d] %s" % (k + 1, len(names), name), flush=True)
         d = os.path.join(args.out, name)
         results.append(
@@ -213,6 +222,7 @@ def cmd_eval(args):
     kid_md, kid = kidnap.table()
     with open(os.path.join(args.out, "summary.json"), "w") as f:
         json.dump(results, f, indent=1)
+    prog.done(scenario.duration(scs[-1]), "done: %s" % names[-1])
     with open(os.path.join(args.out, "kidnap.json"), "w") as f:
         json.dump({"jump_mm": 1000.0, "tol_mm": 30.0, "recovery_s": kid}, f, indent=1)
     md = (
@@ -222,9 +232,11 @@ def cmd_eval(args):
     )
     with open(os.path.join(args.out, "summary.md"), "w") as f:
         f.write(md + "\n")
+    summary_plot(os.path.join(args.out, "summary.png"), results)  # i18
     print_table(results)
     print(kid_md + "\n")
-    print("eval: wrote %s/summary.json, kidnap.json, summary.md and a plot per scenario" % args.out)
+    print("eval: wrote %s/summary.json, summary.md, summary.png, kidnap.json and a plot per scenario"
+          % args.out)  # fmt: skip
     return 0
 
 
@@ -236,7 +248,10 @@ def cmd_record(args):
         return 2
     os.makedirs(args.out, exist_ok=True)
     logs = {"train": [], "holdout": []}
+    prog = Progress("record", args.runs, "runs")
     for k in range(args.runs):
+        if k:
+            prog.done(1)
         sc = scenario.load(training_scenario(k, args.seed or 1))
         if args.camera_latency_ms is not None:
             sc["camera"]["latency_ms"] = args.camera_latency_ms
@@ -246,6 +261,7 @@ def cmd_record(args):
         print("record [%d/%d] %s (%s)" % (k + 1, args.runs, sc["name"], part), flush=True)
         r = run_one(sc, "lockstep", os.path.join(args.out, part, sc["name"]), progress=None)
         logs[part].append(r["log"])
+    prog.done(1)
     for part, paths in logs.items():
         with open(os.path.join(args.out, part + ".txt"), "w") as f:
             f.write("".join(p + "\n" for p in paths))
@@ -286,7 +302,9 @@ def cmd_demo(args):
     json_path = os.path.join(out_dir, "result.json")
     load = LoadSampler()
     try:
-        result = run_one(sc, "realtime", out_dir, json_path, os.path.join(out_dir, "plot.png"))
+        result = run_one(
+            sc, "realtime", out_dir, json_path, os.path.join(out_dir, "plot.png"), live=True
+        )  # the Foxglove live view of the run
     finally:
         load.stop()
     print_table([result])
@@ -375,6 +393,7 @@ def main(argv=None):
     )
     r.add_argument("--json", help="metrics file (default: out/sim/SCENARIO/result.json)")
     r.add_argument("--plot", help="plot file (default: out/sim/SCENARIO/plot.png)")
+    r.add_argument("--live", action="store_true", help="realtime: serve the Foxglove live view")
     e = sub.add_parser("eval", help="every shipped scenario in lockstep, one table")
     e.add_argument("--scenarios", help="comma-separated names (default: all shipped)")
     e.add_argument("--seed", type=int, help="seed of every run (default: each scenario's)")

@@ -62,6 +62,7 @@ def supervisor_config(sc, log_dir):
             "log_dir": log_dir,
             "log_flush_s": 5.0,
             "insecure_udp": True,
+            "log_format": "both",  # an MCAP recording beside the CSV
         },  # fmt: skip
         models.section_of("ekf"): filt,  # the supervisor runs the default filter
         "motion": dict(sc["motion"]),
@@ -133,5 +134,8 @@ def run(sc, out_dir, progress=print):
                 "  lockstep %s: %4.1f / %.1f s simulated (%.1f s wall)"
                 % (sc["name"], t, total, time.perf_counter() - wall0)
             )
+    truth = world.truth_array()
+    if sup.recorder is not None:  # ground truth as its own topic of the MCAP recording
+        sup.recorder.truth(truth)
     sup.close()
-    return world.truth_array(), sup.log_path, camera, time.perf_counter() - wall0, prog.targets
+    return truth, sup.log_path, camera, time.perf_counter() - wall0, prog.targets

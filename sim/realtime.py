@@ -203,8 +203,20 @@ def _spawn(argv, env, merge_stderr=True):
     )
 
 
-def run(sc, out_dir, progress=print):
-    """Run a scenario in realtime.
+def _port_free(port):
+    s = socket.socket()
+    try:
+        s.bind(("127.0.0.1", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        s.close()
+
+
+def run(sc, out_dir, progress=print, live=False):
+    """Run a scenario in realtime; live: the supervisor serves the Foxglove live view (port 8765 if
+    free) and records MCAP.
 
     Returns (truth, supervisor log path, supervisor status, camera log, t_start, wall s, the
     program's motion records): truth and the log in monotonic time, t_start the monotonic time of
@@ -239,6 +251,11 @@ def run(sc, out_dir, progress=print):
         keygen(key_path, force=True)
         sup_cfg.update(chassis_port=info["chassis"], lift_port=info["lift_imu"],
                        udp_port=udp_port, api_port=api_port, reopen_s=0.2, hmac_key_file=key_path)  # fmt: skip
+        if live:  # the Foxglove live view and an MCAP recording
+            live_port = 8765 if _port_free(8765) else _free_port()
+            sup_cfg.update(live=1, live_port=live_port, log_format="both")
+            print("  live view: open ws://127.0.0.1:%d in Foxglove (layout: deploy/foxglove-"
+                  "layout.json)" % live_port, flush=True)  # fmt: skip
         with open(cfg_path, "w") as f:
             f.write(_toml(cfg))
         sup = _spawn(["pi.supervisor", "--config", cfg_path, "--duration", total + warm + 2.0], env)
