@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from vision_server import geometry as G
+from vision_server.detect import Detector
 
 CORNER_NOISE_PX = 0.3  # corner localisation noise assumed for the sigma of a pose
 
@@ -75,6 +76,7 @@ class Locator:
         self.field = field
         self.calib = calib
         self.detector = cv2.aruco.ArucoDetector(field.dictionary, detector_parameters(params))
+        self.fast = Detector(field.dictionary)  # full-frame search (vision_server/detect.py)
         self.camera = None
         self.recheck_every = recheck_every
         self.full_every = full_every
@@ -85,7 +87,7 @@ class Locator:
         self.moved_px = moved_px  # a table marker this far from its average (px): the camera moved
         self.frames = 0
         self.camera_moves = 0
-        self.counts = {"full": 0, "roi": 0, "gated": 0, "no_camera": 0}
+        self.counts = {"full": 0, "roi": 0, "gated": 0, "no_camera": 0, "fallback": 0}
 
     # ---- camera ----------------------------------------------------------------------------------
     def table_points(self, corners, ids):
@@ -176,8 +178,7 @@ class Locator:
                     dets.append(found)
         if full:
             self.counts["full"] += 1
-            corners, ids, _ = self.detector.detectMarkers(gray)
-            ids = [] if ids is None else ids.ravel().tolist()
+            corners, ids = self.detect_full(gray)
             self._update_camera(corners, ids, res)
             dets = [
                 (int(i), c.reshape(4, 2))
@@ -198,6 +199,24 @@ class Locator:
         res.markers = sorted(set(res.table_markers) | {m for m, _c in dets})
         res.ms = (time.perf_counter() - t0) * 1000.0
         return res
+
+    def detect_full(self, gray):
+        """(corners, ids list) of the whole frame: the fast detector, and the plain one as well when
+        the fast one misses a table marker seen before, a tracked robot or one of ours (the fast one
+        can lose small, foreshortened markers: docs/notes-i13.md)."""
+        corners, ids = self.fast.detect(gray)
+        ids = [] if ids is None else ids.ravel().tolist()
+        ours = {m for m, r in self.field.robots.items() if r.ours}
+        expected = set(self._corners) | set(self.tracks) | ours
+        if expected - set(ids):
+            self.counts["fallback"] += 1
+            c2, i2, _ = self.detector.detectMarkers(gray)
+            have = set(ids)
+            for c, i in zip(c2, [] if i2 is None else i2.ravel().tolist()):
+                if i not in have:
+                    corners.append(c)
+                    ids.append(int(i))
+        return list(corners), ids
 
     def _detect_roi(self, gray, mid, tr, t):
         r = self.field.robot(mid)

@@ -1,0 +1,178 @@
+"""Full-frame marker detection: a cheap candidate search on a reduced image, then OpenCV's own
+detector at full resolution in one mosaic of the candidates' regions (host).
+
+Where the time goes in cv2.aruco at 1080p: tracing the contours of three thresholded full-size images
+(tens of thousands of contours in a busy room). The candidate pass does that on an image scaled by
+`scale` (0.42 of the pixels at 0.65); every quad it finds, decoded or rejected, is cut out of the
+full-resolution frame with a margin, and the tiles are packed into one small mosaic that a full-
+resolution ArucoDetector reads in one call. Ids and corners therefore come from OpenCV at full
+resolution, as the plain detector's do; what can be lost is a marker whose quad the reduced image
+does not show (at 0.5 a robot marker with a 1-2 px white margin, CoordsDetection_test.png id 140,
+merges with the robot behind it). Quads large enough to decode in the reduced image (8 px a cell)
+are taken from it, their corners refined at full resolution. The Locator falls back to the plain
+detector when this one misses a marker it knows is there.
+"""
+
+import cv2
+import numpy as np
+
+# Candidate pass: image scale and adaptive-threshold windows (px of the reduced image). Measured on
+# the real 2023 frames (`make bench`): at 0.5 a robot marker with a thin white margin is lost, at 0.6
+# another one (its quad breaks at that sampling phase); 0.55 and 0.65 keep every marker; the finest
+# window alone gives every marker's quad, and each further window costs a third more.
+WINDOWS = (3,)
+SCALE = 0.65
+_BIG_PX = 48  # a quad this large (reduced px, 8 px a cell) is decoded as well as at full size
+_SUBPIX_STOP = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01)
+_GAP = 6  # px of flat grey between mosaic tiles
+_MIN_SIDE_PX = 14.4  # smallest marker side the plain detector accepts at 1920 px (0.03 * 1920 / 4)
+
+
+def plain_parameters():
+    """OpenCV's default ArUco parameters: the reference every detection here is checked against."""
+    return cv2.aruco.DetectorParameters()
+
+
+def refine_parameters(subpix=True):
+    """Parameters of the full-resolution pass: OpenCV's defaults, sub-pixel corners if subpix, and
+    the smallest marker perimeter set per mosaic so that it is the plain detector's in pixels."""
+    p = cv2.aruco.DetectorParameters()
+    if subpix:
+        p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        p.cornerRefinementWinSize = 4
+    return p
+
+
+class Detector:
+    """detect(gray) -> (corners [(1, 4, 2) float32], ids (N, 1) int32 or None), like detectMarkers."""
+
+    def __init__(self, dictionary, scale=SCALE, subpix=True, windows=WINDOWS):
+        self.scale = float(scale)
+        cp = plain_parameters()
+        cp.adaptiveThreshWinSizeMin, cp.adaptiveThreshWinSizeMax = windows[0], windows[-1]
+        cp.adaptiveThreshWinSizeStep = max(windows[1] - windows[0], 1) if len(windows) > 1 else 10
+        self.coarse = cv2.aruco.ArucoDetector(dictionary, cp)
+        self.dictionary = dictionary
+        self.params = refine_parameters(subpix)
+        self.fine = cv2.aruco.ArucoDetector(dictionary, self.params)
+        self.last_candidates = 0
+
+    def candidates(self, gray):
+        """Quads (N, 4, 2) in full-frame pixels from the reduced-image pass, and their ids (-1:
+        rejected)."""
+        small = cv2.resize(gray, None, fx=self.scale, fy=self.scale, interpolation=cv2.INTER_AREA)
+        corners, ids, rejected = self.coarse.detectMarkers(small)
+        ids = [] if ids is None else ids.ravel().tolist()
+        quads = [np.asarray(q, np.float32).reshape(4, 2) for q in list(corners) + list(rejected)]
+        if not quads:
+            return np.zeros((0, 4, 2), np.float32), []
+        # Pixel centres: a reduced pixel i covers full pixels [i/s, (i+1)/s).
+        return (np.array(quads) + 0.5) / self.scale - 0.5, ids + [-1] * len(rejected)
+
+    def detect(self, gray):
+        """Markers in a full greyscale frame: ids and full-resolution corners (px)."""
+        h, w = gray.shape[:2]
+        quads, qids = self.candidates(gray)
+        self.last_candidates = len(quads)
+        out_c, out_i = [], []
+        big = [k for k, q in enumerate(quads) if _side(q) * self.scale > _BIG_PX]
+        for k in big:
+            if qids[k] >= 0:  # decoded in the reduced image at >= 8 px a cell: corners refined here
+                c = quads[k].reshape(-1, 1, 2).copy()
+                cv2.cornerSubPix(gray, c, (5, 5), (-1, -1), _SUBPIX_STOP)
+                out_c.append(c.reshape(4, 2))
+                out_i.append(qids[k])
+        boxes = _merge(_boxes([q for k, q in enumerate(quads) if k not in big], w, h))
+        if boxes:
+            mosaic, offsets = _mosaic(gray, boxes)
+            # The plain detector's smallest perimeter, in px, whatever the mosaic's size.
+            self.params.minMarkerPerimeterRate = (
+                4 * _MIN_SIDE_PX * max(w, h) / 1920.0 / max(mosaic.shape)
+            )
+            self.params.maxMarkerPerimeterRate = 4.0 * max(w, h) / max(mosaic.shape)
+            self.fine.setDetectorParameters(self.params)
+            corners, ids, _rej = self.fine.detectMarkers(mosaic)
+            for c, i in zip(corners, [] if ids is None else ids.ravel()):
+                c = c.reshape(4, 2)
+                ctr = c.mean(axis=0)
+                for mx, my, bx, by, bw, bh in offsets:
+                    if mx <= ctr[0] < mx + bw and my <= ctr[1] < my + bh:
+                        out_c.append(c - (mx, my) + (bx, by))
+                        out_i.append(int(i))
+                        break
+        keep_c, keep_i = [], []
+        for c, i in zip(out_c, out_i):
+            ctr = c.mean(axis=0)
+            if any(
+                i == j and np.linalg.norm(ctr - o.mean(0)) < 0.5 * _side(o)
+                for o, j in zip(keep_c, keep_i)
+            ):
+                continue  # the same marker from two overlapping tiles
+            keep_c.append(np.asarray(c, np.float32))
+            keep_i.append(i)
+        if not keep_i:
+            return [], None
+        return [c.reshape(1, 4, 2) for c in keep_c], np.array(keep_i, np.int32).reshape(-1, 1)
+
+
+def _side(q):
+    """Largest extent (px) of a quad (4, 2)."""
+    return float(max(np.ptp(q[:, 0]), np.ptp(q[:, 1])))
+
+
+def _boxes(quads, w, h):
+    """Integer boxes (x0, y0, x1, y1) around each quad with a margin for the threshold windows."""
+    out = []
+    for q in quads:
+        x0, y0 = q.min(axis=0)
+        x1, y1 = q.max(axis=0)
+        side = max(x1 - x0, y1 - y0)
+        if side < 0.7 * _MIN_SIDE_PX * max(w, h) / 1920.0:
+            continue
+        m = 12 + 0.25 * side  # the 23 px threshold window sees the marker's surroundings
+        out.append([max(int(x0 - m), 0), max(int(y0 - m), 0), min(int(x1 + m) + 1, w),
+                    min(int(y1 + m) + 1, h)])  # fmt: skip
+    return out
+
+
+def _merge(boxes):
+    """Boxes that mostly overlap merged into their union (one tile for the contours of one marker)."""
+    boxes = [list(b) for b in boxes]
+    changed = True
+    while changed:
+        changed = False
+        out = []
+        for b in boxes:
+            for o in out:
+                iw = min(b[2], o[2]) - max(b[0], o[0])
+                ih = min(b[3], o[3]) - max(b[1], o[1])
+                small = min((b[2] - b[0]) * (b[3] - b[1]), (o[2] - o[0]) * (o[3] - o[1]))
+                if iw > 0 and ih > 0 and iw * ih > 0.5 * small:
+                    o[0], o[1] = min(o[0], b[0]), min(o[1], b[1])
+                    o[2], o[3] = max(o[2], b[2]), max(o[3], b[3])
+                    changed = True
+                    break
+            else:
+                out.append(b)
+        boxes = out
+    return boxes
+
+
+def _mosaic(gray, boxes):
+    """One image of the boxes' pixels on shelves, grey between them; offsets (mx, my, x0, y0, w, h)."""
+    boxes = sorted(boxes, key=lambda b: b[3] - b[1], reverse=True)
+    width = max(max(b[2] - b[0] for b in boxes), 640) + 2 * _GAP
+    x = y = _GAP  # a border all round too: OpenCV drops quads within 3 px of the image's edge
+    shelf = 0
+    place = []
+    for b in boxes:
+        bw, bh = b[2] - b[0], b[3] - b[1]
+        if x + bw + _GAP > width:
+            x, y, shelf = _GAP, y + shelf + _GAP, 0
+        place.append((x, y, b[0], b[1], bw, bh))
+        x += bw + _GAP
+        shelf = max(shelf, bh)
+    mosaic = np.full((y + shelf + _GAP, width), 128, np.uint8)
+    for mx, my, bx, by, bw, bh in place:
+        mosaic[my : my + bh, mx : mx + bw] = gray[by : by + bh, bx : bx + bw]
+    return mosaic, place
