@@ -111,18 +111,13 @@ def filters(seconds):
 
 
 def vision(seconds):
-    """Detection speed and latency, ours vs a plain ArucoDetector (bench/vision_bench.py)."""
-    from bench.vision_bench import bench
+    """Detection speed and latency, ours vs a plain ArucoDetector, rendered and real frames
+    (vision_server/bench.py)."""
+    from vision_server.bench import bench, table
 
     r = bench()
-    rows = [
-        [k, "%.0f" % v["fps"], "%.2f" % v["median_ms"], "%.2f" % v["p99_ms"]] for k, v in r.items()
-    ]
-    _table(
-        "Vision speed (latency = frame in -> datagrams sent)",
-        ["case", "frames/s", "median ms", "p99 ms"],
-        rows,
-    )
+    print()
+    print("\n".join(table(r)))
     return r
 
 

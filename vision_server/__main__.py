@@ -243,9 +243,9 @@ def cmd_run(args):
 
 
 def cmd_bench(args):
-    from bench.vision_bench import main as bench_main
+    from vision_server.bench import main as bench_main
 
-    return bench_main()
+    return bench_main(args.real, args.rounds, args.out_dir)
 
 
 def main(argv=None):
@@ -303,7 +303,16 @@ def main(argv=None):
     b.add_argument("--board", required=True)
     b.add_argument("--out", required=True)
     b.add_argument("--px-per-mm", type=float, default=4.0)
-    sub.add_parser("bench", help="detection speed, written to out/bench/vision.json")
+    be = sub.add_parser(
+        "bench",
+        help="detection speed, rendered and real frames: out/bench/vision.json",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    from vision_server.bench import REAL_DIR
+
+    be.add_argument("--real", default=REAL_DIR, help="folder of real frames (DICT_4X4_250 markers)")
+    be.add_argument("--rounds", type=int, default=10, help="timed runs of each real frame")
+    be.add_argument("--out-dir", default="out/bench", help="where vision.json is written")
     args = ap.parse_args(argv)
     try:
         return {
