@@ -4,6 +4,8 @@
     python -m vision_server calibrate --images DIR --board chessboard:9x6:25 --out calib.toml
     python -m vision_server locate --image frame.png --calib calib.toml --field eurobot2025 --json out.json
     python -m vision_server board --board charuco:9x6:40:30:DICT_5X5_1000 --out board.png
+    python -m vision_server survey --images a.png b.png c.png --calib calib.toml --out my_table.toml
+    python -m vision_server measure-height --images still.png --calib calib.toml --field my_table.toml --id 1
     python -m vision_server bench
 
 Sources: an IP Webcam MJPEG URL, an RTSP URL, a camera index (0), a video file, a folder of images.
@@ -16,13 +18,17 @@ import sys
 import time
 
 import cv2
+import numpy as np
 
+from vision_server import height as H
 from vision_server.calibrate import Board, calibrate, image_paths
+from vision_server.detect import refine_parameters
 from vision_server.field import Field, FieldError, Robot
 from vision_server.lens import Calibration, CalibrationError
 from vision_server.locator import Locator
 from vision_server.output import PoseSender
 from vision_server.sources import SourceError, open_source
+from vision_server.survey import SurveyError, field_text, report, survey
 
 
 def _robots(specs):
@@ -42,7 +48,64 @@ def _robots(specs):
 
 def _field(args):
     robots = _robots(args.robot) if getattr(args, "robot", None) else None
-    return Field.load(args.field, robots)
+    return Field.load(args.field, robots, getattr(args, "dictionary", None))
+
+
+def _stills(args):
+    """Greyscale stills of --images (files or folders), or --count frames of a live --source."""
+    if getattr(args, "source", None):
+        src = open_source(args.source)
+        out, t_end = [], time.monotonic() + 30.0 + 2.0 * args.count
+        try:
+            while len(out) < args.count and time.monotonic() < t_end:
+                f = src.read(timeout=1.0)
+                if f is None:
+                    if getattr(src, "ended", False):
+                        break
+                    continue
+                g = cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY) if f.image.ndim == 3 else f.image
+                out.append(("%s#%d" % (args.source, len(out)), g))
+        finally:
+            src.close()
+        if not out:
+            raise SourceError("no frames from %s" % args.source)
+        return out
+    if not args.images:
+        raise SourceError("give --images FILE... or --source URL")
+    paths = []
+    for p in args.images:
+        paths += image_paths(p) if os.path.isdir(p) else [p]
+    out = []
+    for p in paths:
+        g = cv2.imread(p, cv2.IMREAD_GRAYSCALE)
+        if g is None:
+            raise SourceError("cannot read image %s (missing or corrupt)" % p)
+        out.append((p, g))
+    return out
+
+
+def _detections(field, calib, stills):
+    """[{id: corners (4, 2) px}] of every still: OpenCV's detector with sub-pixel corners."""
+    det = cv2.aruco.ArucoDetector(field.dictionary, refine_parameters())
+    out = []
+    for _name, g in stills:
+        calib.check_size(g.shape[1], g.shape[0])
+        corners, ids, _ = det.detectMarkers(g)
+        ids = [] if ids is None else ids.ravel().tolist()
+        out.append({int(i): c.reshape(4, 2).astype(np.float64) for c, i in zip(corners, ids)})
+    return out
+
+
+def camera_json(cam):
+    """The JSON of a camera pose: position, reprojection, markers, sigma, weak and why."""
+    return {
+        "position_mm": [float(v) for v in cam.centre],
+        "reprojection_px": cam.reproj_px,
+        "markers": cam.n_markers,
+        "sigma_mm": [float(v) for v in cam.sigma_mm],
+        "weak": cam.weak,
+        "weak_reasons": list(cam.weak_reasons),
+    }
 
 
 def capture_views(source, board, folder, count, every_s=1.0, timeout_s=300.0):
@@ -132,24 +195,29 @@ def cmd_locate(args):
         raise SourceError("cannot read image %s (missing or corrupt)" % args.image)
     loc = Locator(field, calib)
     res = loc.process(img, t=0.0)
+    unknown = field.unknown(res.markers)
     out = {
         "image": args.image,
+        "dictionary": field.dictionary_name,
         "markers_seen": res.markers,
         "table_markers": res.table_markers,
+        "unknown_markers": unknown,
         "camera": None,
         "robots": [p.as_dict() for p in res.robots],
     }
     if res.camera is not None:
-        out["camera"] = {
-            "position_mm": [float(v) for v in res.camera.centre],
-            "reprojection_px": res.camera.reproj_px,
-            "markers": res.camera.n_markers,
-        }
+        out["camera"] = camera_json(res.camera)
     text = json.dumps(out, indent=1)
     if args.json:
         with open(args.json, "w") as f:
             f.write(text + "\n")
     print(text)
+    if unknown:
+        print("locate: markers of unknown id seen: %s (neither table markers nor --robot; reported as "
+              "opponents at %.0f mm)" % (", ".join(map(str, unknown)), field.default_height),
+              file=sys.stderr)  # fmt: skip
+    if res.camera is not None and res.camera.weak:
+        print("locate: camera pose WEAK: %s" % "; ".join(res.camera.weak_reasons), file=sys.stderr)
     if res.camera is None:
         print(
             "locate: no camera pose: fewer than 2 table markers of %s seen" % field.name,
@@ -176,6 +244,7 @@ def cmd_run(args):
         preview = MjpegServer(args.preview_port)
         print("run: preview at http://127.0.0.1:%d/" % preview.port)
     frames = poses = bad_size = 0
+    warned_weak = False
     t_report = time.monotonic()
     last_status = None
     t_end = None if args.duration is None else time.monotonic() + args.duration
@@ -200,6 +269,10 @@ def cmd_run(args):
                     print("run: frame skipped: %s" % e, flush=True)
                 continue
             frames += 1
+            if res.camera_updated and res.camera.weak and not warned_weak:
+                print("run: camera pose WEAK (%s): poses are sent with the sigma it adds"
+                      % "; ".join(res.camera.weak_reasons), flush=True)  # fmt: skip
+            warned_weak = res.camera.weak if res.camera_updated else warned_weak
             for p in res.robots:
                 sender.send(p, f.t)
                 poses += 1
@@ -225,7 +298,8 @@ def cmd_run(args):
                         frames / (now - t_report),
                         poses / (now - t_report),
                         res.ms,
-                        "%.2f px reproj" % cam.reproj_px
+                        ("%.2f px reproj" % cam.reproj_px)
+                        + (", WEAK: %s" % "; ".join(cam.weak_reasons) if cam.weak else "")
                         if cam
                         else "NOT LOCATED (no table markers)",
                         src.status,
@@ -239,6 +313,98 @@ def cmd_run(args):
         sender.close()
         if preview is not None:
             preview.close()
+    return 0
+
+
+def cmd_survey(args):
+    calib = Calibration.load(args.calib)
+    field = _field(args)
+    stills = _stills(args)
+    views = _detections(field, calib, stills)
+    for (name, _g), v in zip(stills, views):
+        print(
+            "survey: %s: table markers %s"
+            % (name, sorted(i for i in v if i in field.markers) or "none")
+        )
+    anchor = None
+    if args.anchor:
+        try:
+            anchor = tuple(int(v) for v in args.anchor.split(","))
+            assert len(anchor) == 2
+        except (ValueError, AssertionError):
+            raise FieldError("--anchor %r: use A,B (two table marker ids)" % args.anchor) from None
+    s = survey(calib, field, views, args.marker_size_mm, anchor)
+    print("\n".join(report(s)))
+    for k, cam in zip(s.views_used, s.cameras):
+        c = cam.centre
+        print(
+            "survey: camera of %s at (%.0f, %.0f, %.0f) mm, %.2f px"
+            % (stills[k][0], *c, cam.reproj_px)
+        )
+    if s.message:
+        print("survey: NOT written: %s" % s.message, file=sys.stderr)
+        return 1
+    with open(args.out, "w") as f:
+        f.write(field_text(field, s, "from %d images" % len(s.views_used)))
+    print("survey: wrote %s: use it as --field %s with every command" % (args.out, args.out))
+    return 0
+
+
+def cmd_measure_height(args):
+    calib = Calibration.load(args.calib)
+    field = _field(args)
+    if not 0 <= args.id < field.n_ids:
+        raise FieldError(
+            "--id %d is outside %s (ids 0-%d)" % (args.id, field.dictionary_name, field.n_ids - 1)
+        )
+    stills = _stills(args)
+    views = _detections(field, calib, stills)
+    robot = [v[args.id] for v in views if args.id in v]
+    if not robot:
+        print(
+            "measure-height: marker %d in none of %d images" % (args.id, len(views)),
+            file=sys.stderr,
+        )
+        return 1
+    # The robot stands still and the camera is fixed: average corners over the images.
+    loc = Locator(field, calib)
+    table = {}
+    for v in views:
+        for i, c in v.items():
+            if i in field.markers:
+                table.setdefault(i, []).append(c)
+    ids = sorted(table)
+    cam, _ = loc.locate_camera([np.mean(table[i], axis=0) for i in ids], ids, len(views))
+    if cam is None:
+        print("measure-height: no camera pose: fewer than 2 table markers", file=sys.stderr)
+        return 1
+    if cam.weak:
+        print("measure-height: camera pose WEAK: %s" % "; ".join(cam.weak_reasons), file=sys.stderr)
+    corners = np.mean(robot, axis=0)
+    size = args.size_mm or field.robot(args.id).size
+    out = {"id": args.id, "images": len(robot), "marker_size_mm": size, "camera": camera_json(cam)}
+    a = H.from_size(calib, cam, corners, size, args.size_sigma_mm, len(robot))
+    out["from_size"] = a
+    best = (a["height_mm"], a["sigma_mm"])
+    if args.at:
+        try:
+            x, y = (float(v) for v in args.at.split(","))
+        except ValueError:
+            raise FieldError("--at %r: use X_MM,Y_MM" % args.at) from None
+        b = H.from_point(calib, cam, corners, x, y, args.at_sigma_mm)
+        out["from_point"] = b
+        best = H.combine(best, (b["height_mm"], b["sigma_mm"]))
+    out["height_mm"], out["sigma_mm"] = best
+    if args.json:
+        with open(args.json, "w") as f:
+            f.write(json.dumps(out, indent=1) + "\n")
+    print(json.dumps(out, indent=1))
+    print("measure-height: marker %d is %.1f +- %.1f mm above the table (1 sigma; from its size: "
+          "%.1f +- %.1f mm, of which %.1f mm from the printed size)%s" % (
+              args.id, best[0], best[1], a["height_mm"], a["sigma_mm"], a["sigma_size_mm"],
+              "" if not args.at else "; from the point: %.1f +- %.1f mm" % (
+                  out["from_point"]["height_mm"], out["from_point"]["sigma_mm"])))  # fmt: skip
+    print("measure-height: use --robot %d:%.0f" % (args.id, best[0]))
     return 0
 
 
@@ -263,6 +429,9 @@ def main(argv=None):
     )
     r.add_argument(
         "--robot", action="append", help="ID:HEIGHT_MM[:OFFSET_X:OFFSET_Y[:SIZE]] (repeat)"
+    )
+    r.add_argument(
+        "--dictionary", help="ArUco dictionary, e.g. DICT_4X4_250 (default: the field file's)"
     )
     r.add_argument(
         "--send", action="append", default=[], help="HOST:PORT to send poses to (repeat)"
@@ -294,11 +463,78 @@ def main(argv=None):
     c.add_argument("--threshold", type=float, default=1.5, help="largest RMS (px) that is saved")
     c.add_argument("--force", action="store_true", help="save even above the threshold")
     lo = sub.add_parser("locate", help="camera and robot poses in one image")
-    lo.add_argument("--image", required=True)
-    lo.add_argument("--calib", required=True)
-    lo.add_argument("--field", default="eurobot2025")
-    lo.add_argument("--robot", action="append")
+    lo.add_argument("--image", required=True, help="a still of the table")
+    lo.add_argument("--calib", required=True, help="calibration file")
+    lo.add_argument(
+        "--field", default="eurobot2025", help="field file or shipped name (a survey's output)"
+    )
+    lo.add_argument(
+        "--robot", action="append", help="ID:HEIGHT_MM[:OFFSET_X:OFFSET_Y[:SIZE]] (repeat)"
+    )
+    lo.add_argument(
+        "--dictionary", help="ArUco dictionary, e.g. DICT_4X4_250 (default: the field file's)"
+    )
     lo.add_argument("--json", help="write the result here")
+    sv = sub.add_parser(
+        "survey",
+        help="fit the table markers' real poses and size from stills: a field file",
+        description="Bundle adjustment of the table markers (x, y, yaw, printed size) and one camera "
+        "pose per image on raw-pixel reprojection, robust loss. Gauge: marker A at its rule position, "
+        "B on the rule direction from A; scale from --marker-size-mm, else from the rule A-B distance. "
+        "Refuses to write when the fit does not converge, fits worse than 2 px, or leaves a marker "
+        "known worse than 10 mm. Exit 0 written, 1 refused, 2 error.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    sv.add_argument("--images", nargs="+", help="stills of the table (files or folders)")
+    sv.add_argument(
+        "--source", help="or take --count frames of this live source (URL, camera index)"
+    )
+    sv.add_argument("--count", type=int, default=10, help="frames to take from --source")
+    sv.add_argument("--calib", required=True, help="calibration file")
+    sv.add_argument(
+        "--field", default="eurobot2025", help="field file or shipped name: the rules' layout"
+    )
+    sv.add_argument("--dictionary", help="ArUco dictionary (default: the field file's)")
+    sv.add_argument("--out", required=True, help="field file to write")
+    sv.add_argument(
+        "--marker-size-mm",
+        type=float,
+        help="measured black square side of the table markers "
+        "(fixes the scale; default: fitted, scale from the rule A-B distance)",
+    )
+    sv.add_argument(
+        "--anchor",
+        help="A,B: marker ids of the gauge (default: lowest id seen, and the "
+        "seen marker farthest from it)",
+    )
+    mh = sub.add_parser(
+        "measure-height",
+        help="a robot marker's height above the table, with its uncertainty",
+        description="The robot stands still where the camera sees its marker and 2+ table markers. "
+        "From the marker's projected size and shape (needs its printed size), and with --at from the "
+        "known table point under the marker's centre. Prints height and 1-sigma parts.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    mh.add_argument(
+        "--images", nargs="+", help="stills (files or folders) of the robot standing still"
+    )
+    mh.add_argument("--source", help="or take --count frames of this live source")
+    mh.add_argument("--count", type=int, default=30, help="frames to take from --source")
+    mh.add_argument("--calib", required=True, help="calibration file")
+    mh.add_argument("--field", default="eurobot2025", help="field file (a survey's output is best)")
+    mh.add_argument("--dictionary", help="ArUco dictionary (default: the field file's)")
+    mh.add_argument("--id", type=int, required=True, help="the robot's marker id")
+    mh.add_argument(
+        "--size-mm", type=float, help="its printed black square side (default: the field's)"
+    )
+    mh.add_argument(
+        "--size-sigma-mm", type=float, default=0.5, help="uncertainty of that size (mm)"
+    )
+    mh.add_argument("--at", help="X_MM,Y_MM: the table point under the marker's centre, if known")
+    mh.add_argument(
+        "--at-sigma-mm", type=float, default=5.0, help="how well it was placed there (mm)"
+    )
+    mh.add_argument("--json", help="write the result here")
     b = sub.add_parser("board", help="write a printable calibration board")
     b.add_argument("--board", required=True)
     b.add_argument("--out", required=True)
@@ -321,8 +557,11 @@ def main(argv=None):
             "locate": cmd_locate,
             "board": cmd_board,
             "bench": cmd_bench,
+            "survey": cmd_survey,
+            "measure-height": cmd_measure_height,
         }[args.cmd](args)
-    except (CalibrationError, FieldError, SourceError, OSError, ValueError) as e:
+    except (CalibrationError, FieldError, SourceError, SurveyError, H.HeightError, OSError,
+            ValueError) as e:  # fmt: skip
         print("vision_server %s: error: %s" % (args.cmd, e), file=sys.stderr)
         return 2
 

@@ -46,8 +46,24 @@ class Field:
         self.name = name
         try:
             self.dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary))
-        except AttributeError:
-            raise FieldError("unknown ArUco dictionary %r" % dictionary) from None
+        except (AttributeError, TypeError):
+            names = ", ".join(n for n in dir(cv2.aruco) if n.startswith("DICT_"))
+            raise FieldError(
+                "unknown ArUco dictionary %r (OpenCV has %s)" % (dictionary, names)
+            ) from None
+        self.n_ids = int(self.dictionary.bytesList.shape[0])
+        for kind, ids in (("table marker", self.markers), ("robot", self.robots)):
+            for mid in ids:
+                if not 0 <= mid < self.n_ids:
+                    raise FieldError(
+                        "%s id %d is outside %s (ids 0-%d): use a marker of that dictionary, or "
+                        "name the dictionary of your markers (--dictionary, or 'dictionary' in the "
+                        "field file)" % (kind, mid, dictionary, self.n_ids - 1)
+                    )
+
+    def unknown(self, ids):
+        """The ids among ids that are neither table markers nor configured robots, sorted."""
+        return sorted({int(i) for i in ids} - set(self.markers) - set(self.robots))
 
     def robot(self, mid):
         """The Robot of a marker id: configured, or an opponent with the default size and height."""
@@ -59,10 +75,11 @@ class Field:
         return r
 
     @classmethod
-    def load(cls, path_or_name, robots=None):
+    def load(cls, path_or_name, robots=None, dictionary=None):
         """A field file by path, or by name from vision_server/fields ('eurobot2025').
 
-        robots: a list of Robot that replaces the file's robots (None keeps them)."""
+        robots: a list of Robot that replaces the file's robots (None keeps them); dictionary: an
+        ArUco dictionary name that replaces the file's (None keeps it)."""
         path = path_or_name
         if not os.path.exists(path):
             cand = os.path.join(FIELDS_DIR, path_or_name + ".toml")
@@ -103,7 +120,7 @@ class Field:
             if robots is not None:
                 rs = list(robots)  # given on the command line: they replace the file's
             return cls(
-                d["dictionary"],
+                dictionary or d["dictionary"],
                 markers,
                 rs,
                 float(d["robot_marker_size"]),

@@ -15,7 +15,8 @@ import numpy as np
 from vision_server import geometry as G
 from vision_server.detect import Detector
 
-CORNER_NOISE_PX = 0.3  # corner localisation noise assumed for the sigma of a pose
+CORNER_NOISE_PX = G.CORNER_NOISE_PX  # corner localisation noise assumed for the sigma of a pose
+_COV_REUSE_MM = 100.0  # the camera's effect on a robot is recomputed when it moved this far
 
 
 def detector_parameters(kind="tuned"):
@@ -87,7 +88,9 @@ class Locator:
         self.moved_px = moved_px  # a table marker this far from its average (px): the camera moved
         self.frames = 0
         self.camera_moves = 0
-        self.counts = {"full": 0, "roi": 0, "gated": 0, "no_camera": 0, "fallback": 0}
+        self.counts = {"full": 0, "roi": 0, "gated": 0, "no_camera": 0, "fallback": 0,
+                       "kept_strong": 0}  # fmt: skip
+        self._cam_cov = {}  # robot id -> (x, y, 2x2 covariance mm^2 the camera pose adds there)
 
     # ---- camera ----------------------------------------------------------------------------------
     def table_points(self, corners, ids):
@@ -100,14 +103,20 @@ class Locator:
                 seen.append(int(i))
         return obj, img, seen
 
-    def locate_camera(self, corners, ids):
-        """CameraPose from the table markers among the detections, or None if fewer than 2."""
+    def locate_camera(self, corners, ids, views=1):
+        """CameraPose from the table markers among the detections, or None if fewer than 2; with its
+        covariance and weak reasons. views: frames averaged into these corners (less noise)."""
         obj, img, seen = self.table_points(corners, ids)
         if len(seen) < 2:
             return None, seen
-        pose = G.solve_camera(self.calib, np.vstack(obj), np.vstack(img))
+        floor = CORNER_NOISE_PX / np.sqrt(max(views, 1))
+        pose = G.solve_camera(self.calib, np.vstack(obj), np.vstack(img), noise_floor_px=floor)
         if pose is not None:
             pose.n_markers = len(seen)
+            centres = [(self.field.markers[i].x, self.field.markers[i].y) for i in seen]
+            tx, ty = self.field.size_mm
+            probe = (tx / 2.0, ty / 2.0, self.field.default_height)
+            pose.weak_reasons = G.weak_reasons(pose, self.calib, centres, img, probe)
         return pose, seen
 
     def _update_camera(self, corners, ids, res):
@@ -150,10 +159,16 @@ class Locator:
         ):
             return
         avg = [self._corners[i][0] / self._corners[i][1] for i in avg_ids]
-        pose, _seen = self.locate_camera(avg, avg_ids)
-        if pose is not None:
-            self.camera = pose
-            res.camera_updated = True
+        views = min(self._corners[i][1] for i in avg_ids)
+        pose, _seen = self.locate_camera(avg, avg_ids, views)
+        if pose is None:
+            return
+        if pose.weak and self.camera is not None and not self.camera.weak and not moved:
+            self.counts["kept_strong"] += 1  # the camera did not move: keep the strong pose
+            return
+        self.camera = pose
+        self._cam_cov = {}
+        res.camera_updated = True
 
     # ---- frames ----------------------------------------------------------------------------------
     def process(self, gray, t=None):
@@ -260,9 +275,23 @@ class Locator:
         )
         sigma_xy = max(sigma_xy, 0.2)
         # Yaw comes from edges a marker side long, every corner voting: measured on rendered frames,
-        # its spread is about sigma_xy / side (not / half side).
+        # its spread is about sigma_xy / side (not / half side). A camera pose error moves the
+        # marker's corners together, hardly turning it: yaw keeps the per-frame figure.
         sigma_th = max(sigma_xy / r.size, 0.003)
-        q = {"residual_mm": resid, "side_px": side_px, "view_deg": view}
+        # What the camera pose's own uncertainty does at this marker's height (weak poses: a lot).
+        cc = self._cam_cov.get(mid)
+        if cc is None or math.hypot(cc[0] - centre[0], cc[1] - centre[1]) > _COV_REUSE_MM:
+            pc = cam.point_cov(self.calib, [centre[0], centre[1], r.height])
+            cc = (centre[0], centre[1], float(np.max(np.linalg.eigvalsh(pc))))
+            self._cam_cov[mid] = cc
+        sigma_cam = math.sqrt(max(cc[2], 0.0))
+        sigma_xy = math.hypot(sigma_xy, sigma_cam)
+        q = {
+            "residual_mm": resid,
+            "side_px": side_px,
+            "view_deg": view,
+            "sigma_camera_mm": sigma_cam,
+        }
         pose = RobotPose(mid, x, y, yaw, sigma_xy, sigma_th, q, r.ours)
         tr = self.tracks.get(mid)
         if tr is not None:
