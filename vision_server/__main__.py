@@ -333,7 +333,7 @@ def cmd_survey(args):
             assert len(anchor) == 2
         except (ValueError, AssertionError):
             raise FieldError("--anchor %r: use A,B (two table marker ids)" % args.anchor) from None
-    s = survey(calib, field, views, args.marker_size_mm, anchor)
+    s = survey(calib, field, views, args.marker_size_mm, anchor, args.ab_mm)
     print("\n".join(report(s)))
     for k, cam in zip(s.views_used, s.cameras):
         c = cam.centre
@@ -480,7 +480,8 @@ def main(argv=None):
         help="fit the table markers' real poses and size from stills: a field file",
         description="Bundle adjustment of the table markers (x, y, yaw, printed size) and one camera "
         "pose per image on raw-pixel reprojection, robust loss. Gauge: marker A at its rule position, "
-        "B on the rule direction from A; scale from --marker-size-mm, else from the rule A-B distance. "
+        "B on the rule direction from A; scale from the A-B distance (--ab-mm, else the rules'), or "
+        "from --marker-size-mm (biased a few %% small for small markers: prefer --ab-mm). "
         "Refuses to write when the fit does not converge, fits worse than 2 px, or leaves a marker "
         "known worse than 10 mm. Exit 0 written, 1 refused, 2 error.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
@@ -502,6 +503,8 @@ def main(argv=None):
         help="measured black square side of the table markers "
         "(fixes the scale; default: fitted, scale from the rule A-B distance)",
     )
+    sv.add_argument("--ab-mm", type=float, help="tape-measured distance between the anchors' "
+                    "centres (the best scale; default: the rules' distance)")  # fmt: skip
     sv.add_argument(
         "--anchor",
         help="A,B: marker ids of the gauge (default: lowest id seen, and the "

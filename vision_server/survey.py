@@ -9,7 +9,11 @@ Gauge (what the images cannot tell and a tape can check): anchor marker A stays 
 marker B stays on the rule direction from A. The scale comes from the marker size when it is given
 (measure a printed marker's black square), B then slides along that line and the fitted A-B distance
 is printed for a tape check; without a size, B stays at its rule distance from A and the printed size
-is fitted (and printed: compare it with a ruler).
+is fitted (and printed: compare it with a ruler); a tape-measured A-B distance replaces the rule one.
+The A-B distance is the better scale: detected corners of a small marker sit a little inside it (blur,
+sub-pixel refinement pulled by the inner cells), so a scale from the printed size comes out a few
+percent small on markers ~25 px wide (rendered: 2 % at 720p); the fitted size absorbs that bias, and
+locate, using the same detector, sees the same bias.
 """
 
 import math
@@ -20,7 +24,8 @@ from scipy.optimize import least_squares
 from vision_server import geometry as G
 
 LOSS_SCALE_PX = 1.0  # soft L1: residuals beyond ~1 px count linearly (an outlier corner)
-MAX_RMS_PX = 2.0  # a survey that fits worse than this is not written (calibration? moved markers?)
+MAX_RMS_PX = 2.0  # a survey fitting worse than this (RMS) is not written
+MAX_MARKER_PX = 1.5  # nor one with a marker in one image this far off (knocked between images?)
 MAX_SIGMA_MM = 10.0  # a marker known worse than this (1 sigma) is undetermined: not written
 
 
@@ -70,12 +75,15 @@ def _rms(r):
     return float(np.sqrt(np.mean(np.sum(r**2, axis=1)))) if len(r) else float("nan")
 
 
-def survey(calib, field, views, marker_size_mm=None, anchor=None):
+def survey(calib, field, views, marker_size_mm=None, anchor=None, ab_mm=None):
     """Survey from views [{marker id: corners (4, 2) raw px}] of the table markers of field.
 
     marker_size_mm: the measured printed size (fixes the scale), or None (fitted, scale from the
-    rule A-B distance). anchor: (A, B) marker ids, or None (the lowest id seen, and the seen marker
-    farthest from it in the rules). Raises SurveyError when the result must not be written."""
+    A-B distance: ab_mm measured with a tape, or the rules'). anchor: (A, B) marker ids, or None
+    (the lowest id seen, and the seen marker farthest from it in the rules). Raises SurveyError when
+    nothing can be fitted; out.message says why a result must not be written."""
+    if marker_size_mm is not None and ab_mm is not None:
+        raise SurveyError("give one scale: the marker size or the A-B distance, not both")
     out = Survey()
     rules = field.markers
     used = []
@@ -106,6 +114,8 @@ def survey(calib, field, views, marker_size_mm=None, anchor=None):
     ra, rb = rules[a], rules[b]
     rule_ab = math.hypot(rb.x - ra.x, rb.y - ra.y)
     u = np.array([rb.x - ra.x, rb.y - ra.y]) / rule_ab
+    tape = ab_mm is not None
+    rule_ab = float(ab_mm) if tape else rule_ab
     out.anchor = (a, b)
     free_size = marker_size_mm is None
     out.size_given = not free_size
@@ -200,8 +210,8 @@ def survey(calib, field, views, marker_size_mm=None, anchor=None):
         a, ra.x, ra.y, b, rb.x, rb.y,
         "the marker size given (%.1f mm): check the A-B distance, %.1f mm, with a tape"
         % (out.size_mm, out.ab_mm) if not free_size else
-        "the rule A-B distance (%.1f mm): check the fitted marker size, %.1f mm, with a ruler"
-        % (rule_ab, out.size_mm),
+        "the %s A-B distance (%.1f mm): check the fitted marker size, %.1f mm, with a ruler"
+        % ("measured" if tape else "rule", rule_ab, out.size_mm),
     )  # fmt: skip
 
     # Covariance of every parameter: (J^T J)^-1 scaled by the residual variance.
@@ -231,12 +241,17 @@ def survey(calib, field, views, marker_size_mm=None, anchor=None):
         if not sig <= MAX_SIGMA_MM:
             undetermined.append("marker %d (sigma %.0f mm)" % (mid, sig))
     start = 0
+    worst = (0.0, None, None)  # (RMS px, marker, image) of the worst marker in one image
     for j, (kk, _v) in enumerate(used):
         p = sol.x[i_cam + 6 * j : i_cam + 6 * j + 6]
         end = start + 8 * len(obs[j][1])
         out.cameras.append(G.CameraPose(p[:3], p[3:], _rms(r[start:end]), len(obs[j][1])))
         out.views_used.append(kk)
+        for q, mid in enumerate(obs[j][1]):
+            e = _rms(r[start + 8 * q : start + 8 * q + 8])
+            worst = max(worst, (e, mid, kk), key=lambda w: w[0])
         start = end
+    out.worst = worst
     if not out.converged:
         out.message = "the fit did not converge (%s)" % sol.message
     elif cov is None:
@@ -244,6 +259,12 @@ def survey(calib, field, views, marker_size_mm=None, anchor=None):
     elif undetermined:
         out.message = "not determined by these images: %s; add views showing them with others" % (
             ", ".join(undetermined)
+        )
+    elif worst[0] > MAX_MARKER_PX:
+        out.message = (
+            "image %d does not fit the others (its marker %d is %.1f px off, RMS of all %.2f px): "
+            "a marker moved between images, or a bad detection; retake it or leave it out"
+            % (worst[2], worst[1], worst[0], out.rms_after)
         )
     elif out.rms_after > MAX_RMS_PX:
         out.message = (
