@@ -44,6 +44,7 @@ class CameraPose:
         self.n_markers = n_markers
         self.cov = cov
         self.weak_reasons = []
+        self._sigma = None
 
     @property
     def weak(self):
@@ -54,14 +55,13 @@ class CameraPose:
         """1-sigma uncertainty (3,) of the camera centre in the table frame (mm), nan if unknown."""
         if self.cov is None:
             return np.full(3, np.nan)
+        if self._sigma is not None:
+            return self._sigma
         J = numeric_jacobian(
             lambda p: CameraPose(p[:3], p[3:]).centre, np.concatenate([self.rvec, self.tvec])
         )
-        return np.sqrt(np.maximum(np.diag(J @ self.cov @ J.T), 0.0))
-
-    def perturbed(self, dp):
-        """The pose with (rvec, tvec) moved by dp (6,)."""
-        return CameraPose(self.rvec + dp[:3], self.tvec + dp[3:])
+        self._sigma = np.sqrt(np.maximum(np.diag(J @ self.cov @ J.T), 0.0))
+        return self._sigma
 
     def point_cov(self, calib, point, height=None):
         """Covariance (2x2, mm^2) of where a table point at height z seen at the same pixel would

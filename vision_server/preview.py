@@ -56,7 +56,15 @@ def annotate(img, res, field, calib, fps=0.0, latency_ms=0.0):
     status = "%.1f fps  %.1f ms  camera %s" % (
         fps,
         latency_ms,
-        "reproj %.2f px (%d markers)" % (cam.reproj_px, cam.n_markers) if cam else "NOT LOCATED",
+        "reproj %.2f px (%d markers), sigma %s mm%s"
+        % (
+            cam.reproj_px,
+            cam.n_markers,
+            "/".join("%.0f" % v for v in cam.sigma_mm),
+            "  WEAK: " + cam.weak_reasons[0] if cam.weak else "",
+        )
+        if cam
+        else "NOT LOCATED",
     )
     cv2.putText(out, status, (12, 28), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (0, 0, 0), 4)
     cv2.putText(out, status, (12, 28), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (255, 255, 255), 2)
