@@ -33,10 +33,13 @@ def plain_parameters():
     return cv2.aruco.DetectorParameters()
 
 
-def refine_parameters(subpix=True):
-    """Parameters of the full-resolution pass: OpenCV's defaults, sub-pixel corners if subpix, and
-    the smallest marker perimeter set per mosaic so that it is the plain detector's in pixels."""
+def refine_parameters(subpix=True, windows=(3, 13, 23)):
+    """Parameters of a full-resolution pass: OpenCV's defaults but the adaptive-threshold windows
+    (px), sub-pixel corners if subpix; the smallest marker perimeter is set per mosaic so that it is
+    the plain detector's in pixels."""
     p = cv2.aruco.DetectorParameters()
+    p.adaptiveThreshWinSizeMin, p.adaptiveThreshWinSizeMax = windows[0], windows[-1]
+    p.adaptiveThreshWinSizeStep = windows[1] - windows[0] if len(windows) > 1 else 10
     if subpix:
         p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
         p.cornerRefinementWinSize = 4
@@ -53,8 +56,13 @@ class Detector:
         cp.adaptiveThreshWinSizeStep = max(windows[1] - windows[0], 1) if len(windows) > 1 else 10
         self.coarse = cv2.aruco.ArucoDetector(dictionary, cp)
         self.dictionary = dictionary
-        self.params = refine_parameters(subpix)
-        self.fine = cv2.aruco.ArucoDetector(dictionary, self.params)
+        # Two passes over the mosaic: the 13 and 23 px windows first (their contours start the
+        # sub-pixel corners better: rendered fisheye 1.39 mm mean against 1.48 with the 3 px window's),
+        # then the 3 px window for what only it sees (a thin white margin): the plain detector's three.
+        self.fine = [
+            (cv2.aruco.ArucoDetector(dictionary, p), p)
+            for p in (refine_parameters(subpix, (13, 23)), refine_parameters(subpix, (3,)))
+        ]
         self.last_candidates = 0
 
     def candidates(self, gray):
@@ -85,14 +93,15 @@ class Detector:
         boxes = _merge(_boxes([q for k, q in enumerate(quads) if k not in big], w, h))
         if boxes:
             mosaic, offsets = _mosaic(gray, boxes)
-            # The plain detector's smallest perimeter, in px, whatever the mosaic's size.
-            self.params.minMarkerPerimeterRate = (
-                4 * _MIN_SIDE_PX * max(w, h) / 1920.0 / max(mosaic.shape)
-            )
-            self.params.maxMarkerPerimeterRate = 4.0 * max(w, h) / max(mosaic.shape)
-            self.fine.setDetectorParameters(self.params)
-            corners, ids, _rej = self.fine.detectMarkers(mosaic)
-            for c, i in zip(corners, [] if ids is None else ids.ravel()):
+            found = []
+            for det, p in self.fine:
+                # The plain detector's smallest perimeter, in px, whatever the mosaic's size.
+                p.minMarkerPerimeterRate = 4 * _MIN_SIDE_PX * max(w, h) / 1920.0 / max(mosaic.shape)
+                p.maxMarkerPerimeterRate = 4.0 * max(w, h) / max(mosaic.shape)
+                det.setDetectorParameters(p)
+                corners, ids, _rej = det.detectMarkers(mosaic)
+                found += list(zip(corners, [] if ids is None else ids.ravel()))
+            for c, i in found:
                 c = c.reshape(4, 2)
                 ctr = c.mean(axis=0)
                 for mx, my, bx, by, bw, bh in offsets:
