@@ -65,17 +65,26 @@ class Detector:
         ]
         self.last_candidates = 0
 
+    def scale_for(self, w, h):
+        """Candidate pass scale for w x h frames: `scale` at 1920 px wide, never a reduced image
+        narrower than that gives (1248 px): smaller frames show the same table in fewer pixels."""
+        return min(1.0, self.scale * 1920.0 / max(w, h))
+
     def candidates(self, gray):
         """Quads (N, 4, 2) in full-frame pixels from the reduced-image pass, and their ids (-1:
         rejected)."""
-        small = cv2.resize(gray, None, fx=self.scale, fy=self.scale, interpolation=cv2.INTER_AREA)
+        s = self.scale_for(gray.shape[1], gray.shape[0])
+        if s >= 1.0:
+            small = gray
+        else:
+            small = cv2.resize(gray, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
         corners, ids, rejected = self.coarse.detectMarkers(small)
         ids = [] if ids is None else ids.ravel().tolist()
         quads = [np.asarray(q, np.float32).reshape(4, 2) for q in list(corners) + list(rejected)]
         if not quads:
             return np.zeros((0, 4, 2), np.float32), []
         # Pixel centres: a reduced pixel i covers full pixels [i/s, (i+1)/s).
-        return (np.array(quads) + 0.5) / self.scale - 0.5, ids + [-1] * len(rejected)
+        return (np.array(quads) + 0.5) / s - 0.5, ids + [-1] * len(rejected)
 
     def detect(self, gray):
         """Markers in a full greyscale frame: ids and full-resolution corners (px)."""
@@ -83,7 +92,8 @@ class Detector:
         quads, qids = self.candidates(gray)
         self.last_candidates = len(quads)
         out_c, out_i = [], []
-        big = [k for k, q in enumerate(quads) if _side(q) * self.scale > _BIG_PX]
+        s = self.scale_for(w, h)
+        big = [k for k, q in enumerate(quads) if _side(q) * s > _BIG_PX]
         for k in big:
             if qids[k] >= 0:  # decoded in the reduced image at >= 8 px a cell: corners refined here
                 c = quads[k].reshape(-1, 1, 2).copy()

@@ -17,6 +17,7 @@ from vision_server.detect import Detector
 
 CORNER_NOISE_PX = G.CORNER_NOISE_PX  # corner localisation noise assumed for the sigma of a pose
 _COV_REUSE_MM = 100.0  # the camera's effect on a robot is recomputed when it moved this far
+_FUTILE_SKIP = 5  # full searches without the plain detector after it found none of the missing
 
 
 def detector_parameters(kind="tuned"):
@@ -90,6 +91,7 @@ class Locator:
         self.camera_moves = 0
         self.counts = {"full": 0, "roi": 0, "gated": 0, "no_camera": 0, "fallback": 0,
                        "kept_strong": 0}  # fmt: skip
+        self._futile = (frozenset(), 0)  # markers the plain detector missed too, searches since
         self._cam_cov = {}  # robot id -> (x, y, 2x2 covariance mm^2 the camera pose adds there)
 
     # ---- camera ----------------------------------------------------------------------------------
@@ -222,8 +224,9 @@ class Locator:
         corners, ids = self.fast.detect(gray)
         ids = [] if ids is None else ids.ravel().tolist()
         ours = {m for m, r in self.field.robots.items() if r.ours}
-        expected = set(self._corners) | set(self.tracks) | ours
-        if expected - set(ids):
+        missing = frozenset(set(self._corners) | set(self.tracks) | ours) - set(ids)
+        futile, since = self._futile
+        if missing and (missing != futile or since >= _FUTILE_SKIP):
             self.counts["fallback"] += 1
             c2, i2, _ = self.detector.detectMarkers(gray)
             have = set(ids)
@@ -231,6 +234,10 @@ class Locator:
                 if i not in have:
                     corners.append(c)
                     ids.append(int(i))
+            # The plain detector did not see them either (hidden, off the table): not every frame.
+            self._futile = (missing, 0) if not missing & set(ids) else (frozenset(), 0)
+        else:
+            self._futile = (futile, since + 1)
         return list(corners), ids
 
     def _detect_roi(self, gray, mid, tr, t):
