@@ -69,11 +69,16 @@ def _gauge(truth, rules, a, b, free_size):
     return {i: ra + k * R @ (np.array([m.x, m.y]) - ta) for i, m in truth.markers.items()}, k, ang
 
 
+_RENDERERS = {}
+
+
 def _rendered_views(truth, rng, moved_in_view=None):
     views = []
     for k, (pos, at) in enumerate(CAMERAS):
         field = truth if moved_in_view is None or k != 1 else moved_in_view
-        img = Renderer(field, SMALL, look_at(pos, at)).frame(blur_px=0.6, noise=2.0, rng=rng)
+        if k not in _RENDERERS:  # the rays of each camera computed once
+            _RENDERERS[k] = Renderer(field, SMALL, look_at(pos, at))
+        img = _RENDERERS[k].with_field(field).frame(blur_px=0.6, noise=2.0, rng=rng)
         views.append(("view%d" % k, img))
     return views
 
@@ -217,10 +222,11 @@ def test_weak_camera_pose_inflates_the_robot_sigma_and_covers_its_error(rules):
     two = _truth_field(rules, {}, 100.0, drop=(22, 23))  # only 20 and 21 on the table
     robot = (1, 1500.0, 1300.0, 0.4, 360.0)
     sig, err = {}, {}
+    base = Renderer(rules, SMALL, cam)
     for name, f in (("four", rules), ("two", two)):
         field = Field(f.dictionary_name, list(f.markers.values()), list(rules.robots.values()),
                       70.0, 430.0, f.size_mm)  # fmt: skip
-        img = Renderer(field, SMALL, cam).frame([robot], blur_px=0.6, noise=2.0, rng=rng)
+        img = base.with_field(field).frame([robot], blur_px=0.6, noise=2.0, rng=rng)
         loc = Locator(field, SMALL)
         res = loc.process(img, t=0.0)
         assert res.camera.weak == (name == "two")
@@ -237,7 +243,8 @@ def test_camera_pose_stays_strong_through_occlusion_and_turns_weak_after_a_move(
     loc = Locator(rules, SMALL, recheck_every=2)
     cam = look_at((1500, -400, 1900), (1500, 1000, 0))
     rng = np.random.default_rng(11)
-    img = Renderer(rules, SMALL, cam).frame(blur_px=0.6, noise=2.0, rng=rng)
+    base = Renderer(rules, SMALL, cam)
+    img = base.frame(blur_px=0.6, noise=2.0, rng=rng)
     loc.process(img, t=0.0)
     strong = loc.camera
     assert not strong.weak
@@ -245,7 +252,7 @@ def test_camera_pose_stays_strong_through_occlusion_and_turns_weak_after_a_move(
     # two of two seen -> the pose from them replaces the strong one, weak, as it must be (the camera
     # did move); with no move the strong one stays.
     two = _truth_field(rules, {}, 100.0, drop=(22, 23))
-    img2 = Renderer(two, SMALL, cam).frame(blur_px=0.6, noise=2.0, rng=rng)
+    img2 = base.with_field(two).frame(blur_px=0.6, noise=2.0, rng=rng)
     for k in range(1, 5):
         loc.process(img2, t=k / 30.0)
     assert not loc.camera.weak and loc.camera.n_markers == 4  # the averages keep all four

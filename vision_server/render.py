@@ -6,6 +6,7 @@ robot's marker plane, so perspective, parallax and lens distortion are exact; th
 JPEG compression as a phone stream would add them.
 """
 
+import copy
 import math
 
 import cv2
@@ -56,6 +57,14 @@ class Renderer:
         self._table = self._table_texture(table_grey)
         self._map_table()
         self._plates = {}
+
+    def with_field(self, field, table_grey=120):
+        """The same camera and lens looking at another field's table (the rays are reused)."""
+        r = copy.copy(self)
+        r.field = field
+        r._table = r._table_texture(table_grey)
+        r._plates = {}
+        return r
 
     def _table_texture(self, grey):
         tx, ty = self.field.size_mm
