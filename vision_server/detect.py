@@ -3,7 +3,8 @@ detector at full resolution in one mosaic of the candidates' regions (host).
 
 Where the time goes in cv2.aruco at 1080p: tracing the contours of three thresholded full-size images
 (tens of thousands of contours in a busy room). The candidate pass does that on an image scaled by
-`scale` (0.42 of the pixels at 0.65); every quad it finds, decoded or rejected, is cut out of the
+`scale` (0.42 of the pixels at 0.65 on 1080p; smaller frames are reduced less, 720p hardly at all:
+their markers are already few pixels); every quad it finds, decoded or rejected, is cut out of the
 full-resolution frame with a margin, and the tiles are packed into one small mosaic that a full-
 resolution ArucoDetector reads in one call. Ids and corners therefore come from OpenCV at full
 resolution, as the plain detector's do; what can be lost is a marker whose quad the reduced image
@@ -51,10 +52,7 @@ class Detector:
 
     def __init__(self, dictionary, scale=SCALE, subpix=True, windows=WINDOWS):
         self.scale = float(scale)
-        cp = plain_parameters()
-        cp.adaptiveThreshWinSizeMin, cp.adaptiveThreshWinSizeMax = windows[0], windows[-1]
-        cp.adaptiveThreshWinSizeStep = max(windows[1] - windows[0], 1) if len(windows) > 1 else 10
-        self.coarse = cv2.aruco.ArucoDetector(dictionary, cp)
+        self.coarse = cv2.aruco.ArucoDetector(dictionary, refine_parameters(False, windows))
         self.dictionary = dictionary
         # Two passes over the mosaic: the 13 and 23 px windows first (their contours start the
         # sub-pixel corners better: rendered fisheye 1.39 mm mean against 1.48 with the 3 px window's),
