@@ -23,6 +23,7 @@ import numpy as np
 # window alone gives every marker's quad, and each further window costs a third more.
 WINDOWS = (3,)
 SCALE = 0.65
+_DIRECT = 0.9  # a candidate scale above this saves too little: read the frame itself
 _BIG_PX = 48  # a quad this large (reduced px, 8 px a cell) is decoded as well as at full size
 _SUBPIX_STOP = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01)
 _GAP = 6  # px of flat grey between mosaic tiles
@@ -87,10 +88,12 @@ class Detector:
     def detect(self, gray):
         """Markers in a full greyscale frame: ids and full-resolution corners (px)."""
         h, w = gray.shape[:2]
+        s = self.scale_for(w, h)
+        if s >= _DIRECT:  # little to gain from a reduced pass: the two passes on the frame itself
+            return self._dedupe(self._read(gray, w, h))
         quads, qids = self.candidates(gray)
         self.last_candidates = len(quads)
         out_c, out_i = [], []
-        s = self.scale_for(w, h)
         big = [k for k, q in enumerate(quads) if _side(q) * s > _BIG_PX]
         for k in big:
             if qids[k] >= 0:  # decoded in the reduced image at >= 8 px a cell: corners refined here
@@ -101,24 +104,35 @@ class Detector:
         boxes = _merge(_boxes([q for k, q in enumerate(quads) if k not in big], w, h))
         if boxes:
             mosaic, offsets = _mosaic(gray, boxes)
-            found = []
-            for det, p in self.fine:
-                # The plain detector's smallest perimeter, in px, whatever the mosaic's size.
-                p.minMarkerPerimeterRate = 4 * _MIN_SIDE_PX * max(w, h) / 1920.0 / max(mosaic.shape)
-                p.maxMarkerPerimeterRate = 4.0 * max(w, h) / max(mosaic.shape)
-                det.setDetectorParameters(p)
-                corners, ids, _rej = det.detectMarkers(mosaic)
-                found += list(zip(corners, [] if ids is None else ids.ravel()))
-            for c, i in found:
-                c = c.reshape(4, 2)
+            for c, i in self._read(mosaic, w, h):
                 ctr = c.mean(axis=0)
                 for mx, my, bx, by, bw, bh in offsets:
                     if mx <= ctr[0] < mx + bw and my <= ctr[1] < my + bh:
                         out_c.append(c - (mx, my) + (bx, by))
                         out_i.append(int(i))
                         break
+        return self._dedupe(zip(out_c, out_i))
+
+    def _read(self, img, w, h):
+        """[(corners (4, 2), id)] of the full-resolution passes over img (a mosaic or the frame of
+        w x h px), with the plain detector's smallest and largest perimeter in pixels."""
+        found = []
+        for det, p in self.fine:
+            p.minMarkerPerimeterRate = 4 * _MIN_SIDE_PX * max(w, h) / 1920.0 / max(img.shape)
+            p.maxMarkerPerimeterRate = 4.0 * max(w, h) / max(img.shape)
+            det.setDetectorParameters(p)
+            corners, ids, _rej = det.detectMarkers(img)
+            found += [
+                (c.reshape(4, 2), int(i))
+                for c, i in zip(corners, [] if ids is None else ids.ravel())
+            ]
+        return found
+
+    @staticmethod
+    def _dedupe(found):
+        """(corners list, ids) like detectMarkers, one of each marker (the first pass's first)."""
         keep_c, keep_i = [], []
-        for c, i in zip(out_c, out_i):
+        for c, i in found:
             ctr = c.mean(axis=0)
             if any(
                 i == j and np.linalg.norm(ctr - o.mean(0)) < 0.5 * _side(o)
