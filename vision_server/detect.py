@@ -69,6 +69,10 @@ class Detector:
         narrower than that gives (1248 px): smaller frames show the same table in fewer pixels."""
         return min(1.0, self.scale * 1920.0 / max(w, h))
 
+    def reduces(self, w, h):
+        """True if w x h frames get the reduced candidate pass (1080p does, 720p does not)."""
+        return self.scale_for(w, h) < _DIRECT
+
     def candidates(self, gray):
         """Quads (N, 4, 2) in full-frame pixels from the reduced-image pass, and their ids (-1:
         rejected)."""
@@ -89,7 +93,7 @@ class Detector:
         """Markers in a full greyscale frame: ids and full-resolution corners (px)."""
         h, w = gray.shape[:2]
         s = self.scale_for(w, h)
-        if s >= _DIRECT:  # little to gain from a reduced pass: the two passes on the frame itself
+        if not self.reduces(w, h):  # little to gain from a reduced pass: two passes on the frame
             return self._dedupe(self._read(gray, w, h))
         quads, qids = self.candidates(gray)
         self.last_candidates = len(quads)

@@ -218,15 +218,24 @@ class Locator:
         return res
 
     def detect_full(self, gray):
-        """(corners, ids list) of the whole frame: the fast detector, and the plain one as well when
-        the fast one misses a table marker seen before, a tracked robot or one of ours (the fast one
-        can lose small, foreshortened markers: docs/notes-i13.md)."""
-        corners, ids = self.fast.detect(gray)
+        """(corners, ids list) of the whole frame: the fast detector (frames it reduces, 1080p and up),
+        and the tuned one as well when the fast one misses a table marker seen before, a tracked
+        robot or one of ours (the fast one can lose small, foreshortened markers: docs/notes-i13.md)."""
+        fast = self.fast.reduces(gray.shape[1], gray.shape[0])
+        if fast:
+            corners, ids = self.fast.detect(gray)
+        else:
+            # Frames too small to reduce (720p): the tuned detector, as before. Measured: the plain
+            # detector's extra finds there are small, oblique robot markers whose poses cost the
+            # filter more than they give (sim far_camera, seeds 2 and 3: ekf RMSE 28.8/28.7 mm with
+            # these, 31.2/33.0 with every marker the plain detector finds).
+            corners, ids, _r = self.detector.detectMarkers(gray)
+            corners = list(corners)
         ids = [] if ids is None else ids.ravel().tolist()
         ours = {m for m, r in self.field.robots.items() if r.ours}
         missing = frozenset(set(self._corners) | set(self.tracks) | ours) - set(ids)
         futile, since = self._futile
-        if missing and (missing != futile or since >= _FUTILE_SKIP):
+        if fast and missing and (missing != futile or since >= _FUTILE_SKIP):
             self.counts["fallback"] += 1
             c2, i2, _ = self.detector.detectMarkers(gray)
             have = set(ids)
@@ -234,7 +243,7 @@ class Locator:
                 if i not in have:
                     corners.append(c)
                     ids.append(int(i))
-            # The plain detector did not see them either (hidden, off the table): not every frame.
+            # The tuned detector did not see them either (hidden, off the table): not every frame.
             self._futile = (missing, 0) if not missing & set(ids) else (frozenset(), 0)
         else:
             self._futile = (futile, since + 1)
