@@ -81,7 +81,7 @@ def from_point(calib, cam, corners, x_mm, y_mm, place_sigma_mm=5.0):
     dhx = (height(cam, x_mm + 1.0, y_mm) - h, height(cam, x_mm, y_mm + 1.0) - h)
     sig_place = math.hypot(*dhx) * place_sigma_mm
     sig_cam = _camera_part(cam, lambda c: height(c, x_mm, y_mm))
-    # Corner noise moves the centre pixel by ~noise/2: through the same ray geometry.
+    # Corner noise (0.3 px, the centre averages four) is left out: well under the placement's share.
     return {
         "height_mm": h,
         "sigma_place_mm": sig_place,
