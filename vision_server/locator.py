@@ -13,8 +13,11 @@ import cv2
 import numpy as np
 
 from vision_server import geometry as G
+from vision_server.detect import Detector
 
-CORNER_NOISE_PX = 0.3  # corner localisation noise assumed for the sigma of a pose
+CORNER_NOISE_PX = G.CORNER_NOISE_PX  # corner localisation noise assumed for the sigma of a pose
+_COV_REUSE_MM = 100.0  # the camera's effect on a robot is recomputed when it moved this far
+_FUTILE_SKIP = 5  # full searches without the plain detector after it found none of the missing
 
 
 def detector_parameters(kind="tuned"):
@@ -75,6 +78,7 @@ class Locator:
         self.field = field
         self.calib = calib
         self.detector = cv2.aruco.ArucoDetector(field.dictionary, detector_parameters(params))
+        self.fast = Detector(field.dictionary)  # full-frame search (vision_server/detect.py)
         self.camera = None
         self.recheck_every = recheck_every
         self.full_every = full_every
@@ -85,7 +89,10 @@ class Locator:
         self.moved_px = moved_px  # a table marker this far from its average (px): the camera moved
         self.frames = 0
         self.camera_moves = 0
-        self.counts = {"full": 0, "roi": 0, "gated": 0, "no_camera": 0}
+        self.counts = {"full": 0, "roi": 0, "gated": 0, "no_camera": 0, "fallback": 0,
+                       "kept_strong": 0}  # fmt: skip
+        self._futile = (frozenset(), 0)  # markers the plain detector missed too, searches since
+        self._cam_cov = {}  # robot id -> (x, y, 2x2 covariance mm^2 the camera pose adds there)
 
     # ---- camera ----------------------------------------------------------------------------------
     def table_points(self, corners, ids):
@@ -98,14 +105,20 @@ class Locator:
                 seen.append(int(i))
         return obj, img, seen
 
-    def locate_camera(self, corners, ids):
-        """CameraPose from the table markers among the detections, or None if fewer than 2."""
+    def locate_camera(self, corners, ids, views=1):
+        """CameraPose from the table markers among the detections, or None if fewer than 2; with its
+        covariance and weak reasons. views: frames averaged into these corners (less noise)."""
         obj, img, seen = self.table_points(corners, ids)
         if len(seen) < 2:
             return None, seen
-        pose = G.solve_camera(self.calib, np.vstack(obj), np.vstack(img))
+        floor = CORNER_NOISE_PX / np.sqrt(max(views, 1))
+        pose = G.solve_camera(self.calib, np.vstack(obj), np.vstack(img), noise_floor_px=floor)
         if pose is not None:
             pose.n_markers = len(seen)
+            centres = [(self.field.markers[i].x, self.field.markers[i].y) for i in seen]
+            tx, ty = self.field.size_mm
+            probe = (tx / 2.0, ty / 2.0, self.field.default_height)
+            pose.weak_reasons = G.weak_reasons(pose, self.calib, centres, img, probe)
         return pose, seen
 
     def _update_camera(self, corners, ids, res):
@@ -148,10 +161,16 @@ class Locator:
         ):
             return
         avg = [self._corners[i][0] / self._corners[i][1] for i in avg_ids]
-        pose, _seen = self.locate_camera(avg, avg_ids)
-        if pose is not None:
-            self.camera = pose
-            res.camera_updated = True
+        views = min(self._corners[i][1] for i in avg_ids)
+        pose, _seen = self.locate_camera(avg, avg_ids, views)
+        if pose is None:
+            return
+        if pose.weak and self.camera is not None and not self.camera.weak and not moved:
+            self.counts["kept_strong"] += 1  # the camera did not move: keep the strong pose
+            return
+        self.camera = pose
+        self._cam_cov = {}
+        res.camera_updated = True
 
     # ---- frames ----------------------------------------------------------------------------------
     def process(self, gray, t=None):
@@ -176,8 +195,7 @@ class Locator:
                     dets.append(found)
         if full:
             self.counts["full"] += 1
-            corners, ids, _ = self.detector.detectMarkers(gray)
-            ids = [] if ids is None else ids.ravel().tolist()
+            corners, ids = self.detect_full(gray)
             self._update_camera(corners, ids, res)
             dets = [
                 (int(i), c.reshape(4, 2))
@@ -198,6 +216,38 @@ class Locator:
         res.markers = sorted(set(res.table_markers) | {m for m, _c in dets})
         res.ms = (time.perf_counter() - t0) * 1000.0
         return res
+
+    def detect_full(self, gray):
+        """(corners, ids list) of the whole frame: the fast detector (frames it reduces, 1080p and up),
+        and the tuned one as well when the fast one misses a table marker seen before, a tracked
+        robot or one of ours (the fast one can lose small, foreshortened markers: docs/notes-i13.md)."""
+        fast = self.fast.reduces(gray.shape[1], gray.shape[0])
+        if fast:
+            corners, ids = self.fast.detect(gray)
+        else:
+            # Frames too small to reduce (720p): the tuned detector, as before. Measured: the plain
+            # detector's extra finds there are small, oblique robot markers whose poses cost the
+            # filter more than they give (sim far_camera, seeds 2 and 3: ekf RMSE 28.8/28.7 mm with
+            # these, 31.2/33.0 with every marker the plain detector finds).
+            corners, ids, _r = self.detector.detectMarkers(gray)
+            corners = list(corners)
+        ids = [] if ids is None else ids.ravel().tolist()
+        ours = {m for m, r in self.field.robots.items() if r.ours}
+        missing = frozenset(set(self._corners) | set(self.tracks) | ours) - set(ids)
+        futile, since = self._futile
+        if fast and missing and (missing != futile or since >= _FUTILE_SKIP):
+            self.counts["fallback"] += 1
+            c2, i2, _ = self.detector.detectMarkers(gray)
+            have = set(ids)
+            for c, i in zip(c2, [] if i2 is None else i2.ravel().tolist()):
+                if i not in have:
+                    corners.append(c)
+                    ids.append(int(i))
+            # The tuned detector did not see them either (hidden, off the table): not every frame.
+            self._futile = (missing, 0) if not missing & set(ids) else (frozenset(), 0)
+        else:
+            self._futile = (futile, since + 1)
+        return list(corners), ids
 
     def _detect_roi(self, gray, mid, tr, t):
         r = self.field.robot(mid)
@@ -241,9 +291,23 @@ class Locator:
         )
         sigma_xy = max(sigma_xy, 0.2)
         # Yaw comes from edges a marker side long, every corner voting: measured on rendered frames,
-        # its spread is about sigma_xy / side (not / half side).
+        # its spread is about sigma_xy / side (not / half side). A camera pose error moves the
+        # marker's corners together, hardly turning it: yaw keeps the per-frame figure.
         sigma_th = max(sigma_xy / r.size, 0.003)
-        q = {"residual_mm": resid, "side_px": side_px, "view_deg": view}
+        # What the camera pose's own uncertainty does at this marker's height (weak poses: a lot).
+        cc = self._cam_cov.get(mid)
+        if cc is None or math.hypot(cc[0] - centre[0], cc[1] - centre[1]) > _COV_REUSE_MM:
+            pc = cam.point_cov(self.calib, [centre[0], centre[1], r.height])
+            cc = (centre[0], centre[1], float(np.max(np.linalg.eigvalsh(pc))))
+            self._cam_cov[mid] = cc
+        sigma_cam = math.sqrt(max(cc[2], 0.0))
+        sigma_xy = math.hypot(sigma_xy, sigma_cam)
+        q = {
+            "residual_mm": resid,
+            "side_px": side_px,
+            "view_deg": view,
+            "sigma_camera_mm": sigma_cam,
+        }
         pose = RobotPose(mid, x, y, yaw, sigma_xy, sigma_th, q, r.ours)
         tr = self.tracks.get(mid)
         if tr is not None:
