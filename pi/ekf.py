@@ -83,6 +83,9 @@ class Ekf(Filter):
     def __init__(self, s):
         self.s = s
         self.horizon = s.cam_delay + s.horizon_margin  # s behind the newest IMU sample
+        # The camera delay (s) and its variance (s^2) while no state holds them (before the first
+        # pose): the setting, doubted by delay_sigma if it is learned (state DLY, issue 14).
+        self._dly = (s.cam_delay, s.delay_sigma**2 if s.delay_learn else 0.0)
         self.r = np.array([s.imu_x, s.imu_y])
         self._ci = math.cos(s.imu_yaw)
         self._si = math.sin(s.imu_yaw)
@@ -158,9 +161,10 @@ class Ekf(Filter):
             self.bad_input += 1
             return False
         s = self.s
-        t_c = t_arrival - age - s.cam_delay
+        d = self.delay()[0]  # stamped with the delay learnt so far; its state corrects the rest
+        t_c = t_arrival - age - d
         z = (x, y, theta, max(sigma_xy * s.cam_sigma_scale, s.cam_sigma_min),
-             max(sigma_theta * s.cam_sigma_scale, s.cam_theta_sigma_min))  # fmt: skip
+             max(sigma_theta * s.cam_sigma_scale, s.cam_theta_sigma_min), d)  # fmt: skip
         if not self.initialized:
             for t_s, _bx, _by, yaw_s in self._buf.imu:  # the IMU yaw at the capture time aligns psi
                 if t_s <= t_c:
@@ -180,6 +184,19 @@ class Ekf(Filter):
         return True
 
     # ---- outputs -----------------------------------------------------------------------------
+    def delay(self):
+        """(camera delay s, its 1-sigma s) as learnt: the state once initialised, else cam_delay."""
+        if self.initialized:
+            return float(self.x[S.DLY]), math.sqrt(max(0.0, float(self.P[S.DLY, S.DLY])))
+        return self._dly[0], math.sqrt(self._dly[1])
+
+    def _set_horizon(self):
+        """Horizon (s) long enough for the delay learnt plus two sigma, at most delay_max."""
+        s = self.s
+        d, sd = self.delay()
+        self.horizon = max(s.cam_delay if not s.delay_learn else 0.0,
+                           min(s.delay_max, d + 2.0 * sd)) + s.horizon_margin  # fmt: skip
+
     def centre(self, x=None):
         """Robot centre (mm, table) and yaw of a state vector."""
         return M.centre(self.x if x is None else x, self.r)
@@ -291,7 +308,10 @@ class Ekf(Filter):
 
     def _initialize(self, t, x, y, theta):
         s = self.s
+        if self.initialized and math.isfinite(self.x[S.DLY]) and math.isfinite(self.P[S.DLY, S.DLY]):
+            self._dly = (float(self.x[S.DLY]), float(self.P[S.DLY, S.DLY]))
         self.x = np.zeros(S.N)
+        self.x[S.DLY] = self._dly[0]
         c, sn = math.cos(theta), math.sin(theta)
         self.x[S.PX] = x + c * self.r[0] - sn * self.r[1]
         self.x[S.PY] = y + sn * self.r[0] + c * self.r[1]
@@ -304,13 +324,38 @@ class Ekf(Filter):
         d[S.OM] = s.init_sigma_omega**2
         d[S.BIAS] = s.bias_init**2
         d[S.PSI] = s.init_sigma_theta**2 if self._yaw is not None else s.init_sigma_psi**2
+        d[S.DLY] = self._dly[1]
+        # Starting while moving: the velocity is the commanded twist at t (the chassis follows it to
+        # within the slip prior), doubted by that prior; the position by how far the robot moves in
+        # the delay's doubt on top (issue 14).
+        vx, vy, wz = self._command_at(t)
+        speed = math.hypot(vx, vy)
+        if speed > 0.0 or wz != 0.0:
+            rx, ry = self.r[0] * c - self.r[1] * sn, self.r[0] * sn + self.r[1] * c
+            self.x[S.VX] = c * vx - sn * vy - wz * ry  # v_imu = R v_body + om J R r
+            self.x[S.VY] = sn * vx + c * vy + wz * rx
+            self.x[S.OM] = wz
+            sv = s.slip_floor + s.slip_frac * speed
+            d[S.VEL] = max(s.init_sigma_v, sv) ** 2
+            d[S.OM] = max(s.init_sigma_omega, s.slip_omega + s.slip_frac * abs(wz)) ** 2
+            d[S.POS] += (speed * math.sqrt(self._dly[1])) ** 2
         self.P = np.diag(d)
         self.t = t
         self._acc.t = t
         self._acc.clear()
         self.initialized = True
         self.rejected_in_row = 0
-        self._out.reset(self.x[S.PX], self.x[S.PY])
+        self._out.reset(self.x[S.PX], self.x[S.PY], self.x[S.VX], self.x[S.VY])
+        self._set_horizon()
+
+    def _command_at(self, t):
+        """The newest command (body mm/s, mm/s, rad/s) at or before t, the EKF's or a buffered one."""
+        cmd = self._cmd
+        for tc, vx, vy, wz in self._buf.cmd:
+            if tc > t:
+                break
+            cmd = (vx, vy, wz)
+        return cmd
 
     def _predict(self, dt, ax, ay):
         """Propagate dt seconds with body-frame acceleration (ax, ay) mm/s^2 (bias not removed)."""
@@ -384,8 +429,10 @@ class Ekf(Filter):
         )
 
     def _camera_update(self, z):
-        x, y, theta, sxy, sth = z
-        inn, H, R = M.camera_pose(self.x, self.r, (x, y, theta), sxy, sth, self.s.cam_time_sigma)
+        x, y, theta, sxy, sth, d_used = z
+        inn, H, R = M.camera_pose(
+            self.x, self.r, (x, y, theta), sxy, sth, self.s.cam_time_sigma, d_used
+        )
         Sm = H @ self.P @ H.T + R
         try:
             d2 = float(inn @ np.linalg.solve(Sm, inn))
@@ -410,6 +457,8 @@ class Ekf(Filter):
         self.rejected_in_row = 0
         self.accepted += 1
         self._update(inn, H, R)
+        self.x[S.DLY] = min(max(self.x[S.DLY], 0.0), self.s.delay_max)
+        self._set_horizon()
         self._check()
         return True
 

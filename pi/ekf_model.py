@@ -83,7 +83,8 @@ def transition(x, dt, ax, ay):
 
 
 def process_noise(dt, s):
-    """Q (N, N) of a dt s step; s: filter settings (accel_noise, alpha_noise, bias_walk, yaw_walk)."""
+    """Q (N, N) of a dt s step; s: filter settings (accel_noise, alpha_noise, bias_walk, yaw_walk,
+    delay_walk while delay_learn)."""
     Q = np.zeros((S.N, S.N))
     qa = s.accel_noise**2
     # White acceleration noise: the exact discretisation of a double integrator.
@@ -100,6 +101,7 @@ def process_noise(dt, s):
     Q[S.BX, S.BX] = s.bias_walk**2 * dt
     Q[S.BY, S.BY] = s.bias_walk**2 * dt
     Q[S.PSI, S.PSI] = s.yaw_walk**2 * dt
+    Q[S.DLY, S.DLY] = (s.delay_walk**2 * dt) if s.delay_learn else 0.0
     return Q
 
 
@@ -112,19 +114,34 @@ def imu_yaw(x, yaw, sigma):
     return np.array([wrap(yaw - (x[S.TH] - x[S.PSI]))]), H, np.array([[sigma * sigma]])
 
 
-def camera_pose(x, r, z, sigma_xy, sigma_theta, time_sigma):
-    """Camera pose z = (x, y, theta) of the centre (mm, rad, table): h = (p - R(theta) r, theta).
+def camera_pose(x, r, z, sigma_xy, sigma_theta, time_sigma, d_used=None):
+    """Camera pose z = (x, y, theta) of the centre (mm, rad, table), fused at the capture time its
+    delay estimate d_used (s) gave: h = (p - R(theta) r, theta) - (x[DLY] - d_used) (v_c, omega).
 
-    A pose whose capture time is uncertain by time_sigma (s) is off by the centre's speed x that
-    much: added to R.
+    The pose was taken (x[DLY] - d_used) s before the time it is fused at, so it lags by the centre's
+    velocity v_c that long: that is how the delay state is observed. d_used None: x[DLY] (no lag
+    term). A pose whose capture time is uncertain by time_sigma (s) is off by the centre's speed x
+    that much: added to R.
     """
     cx, cy, th = centre(x, r)
-    y = np.array([z[0] - cx, z[1] - cy, wrap(z[2] - th)])
     H = centre_jacobian(x, r)
     om = x[S.OM]
     rx, ry = lever(x, r)
     vx = x[S.VX] + om * ry  # the centre's velocity: v_imu - om J r
     vy = x[S.VY] - om * rx
+    dd = 0.0 if d_used is None else x[S.DLY] - d_used
+    y = np.array([z[0] - (cx - dd * vx), z[1] - (cy - dd * vy), wrap(z[2] - (th - dd * om))])
+    H[0, S.VX] -= dd
+    H[0, S.OM] -= dd * ry
+    H[0, S.TH] -= dd * om * rx
+    H[1, S.VY] -= dd
+    H[1, S.OM] += dd * rx
+    H[1, S.TH] -= dd * om * ry
+    H[2, S.OM] -= dd
+    if d_used is not None:
+        H[0, S.DLY] = -vx
+        H[1, S.DLY] = -vy
+        H[2, S.DLY] = -om
     sxy, sth, ts = sigma_xy, sigma_theta, time_sigma
     R = np.diag(
         [sxy * sxy + (ts * vx) ** 2, sxy * sxy + (ts * vy) ** 2, sth * sth + (ts * om) ** 2]

@@ -10,6 +10,7 @@ Format (the thesis' `time, event, d1, d2, d3`, with the columns we need):
     12.0100,CMD,250.0,0.0,0.0                   ramped body twist: vx, vy (mm/s), wz (rad/s)
     12.0311,CAMERA,600.5,601.2,0.0123,0.012,1.5,0.01   x, y (mm), theta (rad), age (s), sigmas
     12.0025,EKF,601.1,600.9,0.0121              estimate after the row above it: x, y, theta
+    12.0311,DELAY,0.2312,0.0041                 camera delay learnt after the pose above (s, 1-sigma s)
 
 Logs written before the camera pose had one name call its rows GPS; they read the same.
 Floats are written with repr(), which reads back to the same double, so a replay of the inputs
@@ -24,7 +25,7 @@ import time
 
 HEADER = "# holonomic-loc event log v1"
 COLUMNS = "time,event,d1,d2,d3,d4,d5,d6"
-INPUT_WIDTH = {"IMU": 3, "CMD": 3, "CAMERA": 6, "GPS": 6, "EKF": 3}
+INPUT_WIDTH = {"IMU": 3, "CMD": 3, "CAMERA": 6, "GPS": 6, "EKF": 3, "DELAY": 2}
 # Log event -> input kind of pi.runner (GPS: the camera pose's name in old logs).
 KIND = {"IMU": "imu", "CMD": "cmd", "CAMERA": "camera", "GPS": "camera"}
 
@@ -62,6 +63,9 @@ class EventLog:
     def camera(self, t, x, y, theta, age, sigma_xy, sigma_theta):
         self._row(t, "CAMERA", (x, y, theta, age, sigma_xy, sigma_theta))
 
+    def delay(self, t, d, sigma):
+        self._row(t, "DELAY", (d, sigma))
+
     def ekf(self, t, x, y, theta):
         self._row(t, "EKF", (x, y, theta))
 
@@ -83,6 +87,7 @@ class Log:
         self.settings = {}
         self.inputs = []
         self.estimates = []
+        self.delays = []  # (t, camera delay s, 1-sigma s) learnt online (DELAY rows)
         self.problems = []  # (line number, reason)
         self.cut = False  # the last line has no newline: the writer was stopped mid-row
 
@@ -130,6 +135,8 @@ def read_log(path):
             t = vals[0]
             if kind == "EKF":
                 log.estimates.append(tuple(vals))
+            elif kind == "DELAY":
+                log.delays.append(tuple(vals))
             else:
                 log.inputs.append((t, KIND[kind], (t,) + tuple(vals[1:])))
     return log

@@ -94,7 +94,16 @@ class Health:
                "none" if cam_age is None else "%.2f s" % cam_age, rej, rej - last[3], cur[4],
                cur[4] - last[4], sup.counters["api_errors"], len(sup.clients), links,
                "ok" if not self.active else "degraded: " + ", ".join(sorted(self.active)))
-        )  # fmt: skip
+        ) + self._delay_text(sup)  # fmt: skip
+
+    @staticmethod
+    def _delay_text(sup):
+        d = sup.delay_status() if hasattr(sup, "delay_status") else {}
+        if not d:
+            return ""
+        return ", camera delay %.0f ms +- %.0f (%s)" % (
+            d["cam_delay_s"] * 1e3, d["cam_delay_sigma_s"] * 1e3,
+            "learnt" if d["cam_delay_learning"] else "fixed")  # fmt: skip
 
 
 def _age(age, since_start):

@@ -25,9 +25,9 @@ class OutputPredictor:
         self.t = None
         self.ring = np.zeros((ring, 4))
 
-    def reset(self, px, py):
-        """At rest at (px, py) mm, history included (filter (re-)initialisation)."""
-        self.o = [px, py, 0.0, 0.0]
+    def reset(self, px, py, vx=0.0, vy=0.0):
+        """At (px, py) mm moving at (vx, vy) mm/s, history included (filter (re-)initialisation)."""
+        self.o = [px, py, vx, vy]
         self.ring[:] = self.o
 
     def step(self, t, k, bx, by, yaw, x, hold):

@@ -34,6 +34,8 @@ def feed(filt, kind, row, log=None):
         filt.camera(row[0], row[1], row[2], row[3], row[4], row[5], row[6])
         if log is not None:
             log.camera(row[0], row[1], row[2], row[3], row[4], row[5], row[6])
+            if hasattr(filt, "delay"):  # the camera delay learnt online (issue 14)
+                log.delay(row[0], *filt.delay())
     else:
         raise UnknownKind("unknown input kind %r (one of %s)" % (kind, ", ".join(KINDS)))
     return None

@@ -13,9 +13,10 @@ OM = 5  # rad/s, yaw rate
 BX = 6  # mm/s^2, accelerometer bias, IMU frame x
 BY = 7  # mm/s^2, accelerometer bias, IMU frame y
 PSI = 8  # rad, table yaw minus IMU yaw (the game rotation vector starts anywhere and drifts)
-N = 9
+DLY = 9  # s, the camera's delay not in the datagram's age (learned online, issue 14)
+N = 10
 
 POS = slice(PX, PY + 1)
 VEL = slice(VX, VY + 1)
 BIAS = slice(BX, BY + 1)
-NAMES = ("px", "py", "theta", "vx", "vy", "omega", "bias_ax", "bias_ay", "yaw_offset")
+NAMES = ("px", "py", "theta", "vx", "vy", "omega", "bias_ax", "bias_ay", "yaw_offset", "cam_delay")

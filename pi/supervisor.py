@@ -284,6 +284,16 @@ class Supervisor:
             self._board(port, now)
         self._periodic(now)
 
+    def delay_status(self):
+        """The camera delay the filter uses: learnt online or fixed (s), for status and health."""
+        f = self.filter
+        if not hasattr(f, "delay"):
+            return {}
+        d, sd = f.delay()
+        learn = bool(getattr(f.s, "delay_learn", 0))
+        return {"cam_delay_s": d, "cam_delay_sigma_s": sd, "cam_delay_learning": learn,
+                "cam_delay_setting_s": f.s.cam_delay, "horizon_s": f.horizon}  # fmt: skip
+
     def imu_age(self, now):
         """s since the newest IMU sample, None before the first."""
         return None if self.last_imu is None else now - self.last_imu
@@ -483,7 +493,8 @@ class Supervisor:
                        "authenticated": self.validator.key is not None},
             "filter": {"model": self.s.model, "gated": getattr(f, "rejected", 0),
                        "reinits": getattr(f, "reinits", 0), "too_old": getattr(f, "too_old", 0),
-                       "bad_input": getattr(f, "bad_input", 0)},
+                       "bad_input": getattr(f, "bad_input", 0),
+                       **self.delay_status()},
             "imu_samples": self.counters["imu"],
             "boards": {k: api.names(k, v) if isinstance(v, dict) else v
                        for k, v in self.status.items()},

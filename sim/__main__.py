@@ -38,7 +38,7 @@ def camera_from_log(log_path, cam_log, sc):
         }
     # The vision server does not pass capture times through, so each pose is matched to the capture,
     # within 0.5 s before its arrival, whose true pose it is closest to: that gives its true delay.
-    errs, flips, lats = [], 0, []
+    errs, flips, lats, dlys = [], 0, [], []
     for r in rows:
         win = np.nonzero((caps[:, 0] <= r[0]) & (caps[:, 0] >= r[0] - 0.5))[0]
         if not len(win):
@@ -52,12 +52,17 @@ def camera_from_log(log_path, cam_log, sc):
         else:
             errs.append(float(d[i]))
             lats.append(r[0] - caps[win[i], 0])
+            dlys.append(r[0] - r[4] - caps[win[i], 0])  # less the age the datagram carries
+    # Issue 14: latency_ms (arrival at the supervisor minus capture) includes the vision server's
+    # processing, which the datagram's age already reports; delay_ms (less the age) is what
+    # cam_delay is, the figure to compare with the delay pi.tune or the online estimate learn.
     return {
         "poses": len(rows),
         "frames": int(len(caps)),
         "flip_rate": flips / len(rows),
         "pos_mean_err_mm": float(np.mean(errs)) if errs else None,
         "latency_ms": float(np.mean(lats) * 1000),
+        "delay_ms": float(np.median(dlys) * 1000) if dlys else None,
     }
 
 

@@ -7,6 +7,7 @@ import numpy as np
 
 from protocol import datagram
 from vision_server.field import Field, Robot
+from vision_server.frameclock import FrameClock
 from vision_server.lens import Calibration
 from vision_server.locator import Locator
 from vision_server.render import Renderer, look_at
@@ -38,7 +39,37 @@ class CameraRig:
         self.key = key
         self.seq = 0
         self.frames = 0
-        self.log = []  # (t_capture, true x, y, th, est x, y, th, t_delivery) per pose, None if lost
+        self.dropped = 0  # frames the phone never delivered
+        self.log = []  # (t_capture, true x, y, th, est x, y, th, t_delivery, age s) per pose
+        self.clock = FrameClock() if cam["frame_clock"] else None  # the vision server's fit
+        self._last_arrival = -1.0
+        self._hold = (-1.0, -1.0)  # [start, end) s: frames reaching the server now are held
+
+    def period_us(self):
+        """The phone's capture period (us): 1/fps off by period_drift_ppm."""
+        cam = self.sc["camera"]
+        return int(round(1e6 / cam["fps"] * (1.0 + cam["period_drift_ppm"] * 1e-6)))
+
+    def latency(self, t_c):
+        """Glass-to-server latency (s) of a frame captured at t_c: normal jitter, exponential tail,
+        the scenario's steps; MJPEG over TCP keeps order and releases held frames together."""
+        cam = self.sc["camera"]
+        ms = cam["latency_ms"] + cam["jitter_ms"] * self.rng.standard_normal()
+        if cam["latency_tail_ms"] > 0:
+            ms += self.rng.exponential(cam["latency_tail_ms"])
+        for t_step, add_ms in cam["latency_steps"]:
+            if t_c >= t_step:
+                ms += add_ms
+        t_a = t_c + max(0.0, ms) / 1000.0
+        if cam["burst_every_s"] > 0 and t_a >= self._hold[1]:
+            # The next hold starts after an exponential wait (mean burst_every_s).
+            if self.rng.random() < (1.0 / cam["fps"]) / cam["burst_every_s"]:
+                self._hold = (t_a, t_a + cam["burst_hold_ms"] / 1000.0)
+        if self._hold[0] <= t_a < self._hold[1]:
+            t_a = self._hold[1]
+        t_a = max(t_a, self._last_arrival + 0.0005)  # in order, 0.5 ms apart at least
+        self._last_arrival = t_a
+        return t_a - t_c
 
     def due(self, t):
         return not any(a <= t < b for a, b in self.sc["camera"]["blackouts"])
@@ -46,26 +77,28 @@ class CameraRig:
     def capture(self, t_c, world):
         """Datagrams [(t_delivery, bytes)] of a frame captured at t_c (s) of the world as it is now."""
         cam, net, rb = self.sc["camera"], self.sc["network"], self.sc["robot"]
+        if cam["drop"] > 0 and self.rng.random() < cam["drop"]:
+            self.dropped += 1  # the phone skipped it: never rendered, never arrives
+            return []
         x, y, th = world.marker_pose()
         img = self.renderer.frame([(rb["marker_id"], x, y, th, rb["marker_height_mm"])], blur_px=cam["blur_px"],
                                   noise=cam["noise"], rng=self.rng)  # fmt: skip
         self.frames += 1
-        latency = (
-            max(0.0, cam["latency_ms"] + cam["jitter_ms"] * self.rng.standard_normal()) / 1000.0
-        )
-        t_arrival = t_c + latency  # the frame reaches the vision server
+        t_arrival = t_c + self.latency(t_c)  # the frame reaches the vision server
         res = self.locator.process(img, t=t_arrival)
+        # The vision server's stamp: its arrival, or with the frame clock the fitted capture clock.
+        stamp = self.clock.arrive(t_arrival) if self.clock is not None else t_arrival
         out = []
         for p in res.robots:
             self.seq += 1
-            age = cam["processing_ms"]
+            age = cam["processing_ms"] + (t_arrival - stamp) * 1000.0
             data = datagram.encode_pose(
                 (p.id, p.x, p.y, p.theta, age, p.sigma_xy, p.sigma_theta, self.seq), self.key
             )
             lost = self.rng.random() < net["loss"]
             d = max(0.0, net["delay_ms"] + net["jitter_ms"] * self.rng.standard_normal()) / 1000.0
             t_del = t_arrival + age / 1000.0 + d
-            self.log.append((t_c, x, y, th, p.x, p.y, p.theta, None if lost else t_del))
+            self.log.append((t_c, x, y, th, p.x, p.y, p.theta, None if lost else t_del, age / 1e3))
             if not lost:
                 out.append((t_del, data))
         return out
@@ -87,7 +120,12 @@ class CameraRig:
         flips = err > 20.0
         good = err[~flips]
         lat = [r[7] - r[0] for r in self.log if r[7] is not None]
+        # The delay the filter's cam_delay must be: capture to arrival less the datagram's age.
+        dly = [r[7] - r[8] - r[0] for r in self.log if r[7] is not None]
         return {"poses": int(len(self.log)), "frames": self.frames, "flip_rate": float(flips.mean()),
                 "pos_mean_err_mm": float(good.mean()) if len(good) else None,
                 "yaw_mean_err_deg": float(np.degrees(dth.mean())),
-                "latency_ms": float(np.mean(lat) * 1000.0) if lat else None}  # fmt: skip
+                "latency_ms": float(np.mean(lat) * 1000.0) if lat else None,
+                "delay_ms": float(np.median(dly) * 1000.0) if dly else None,
+                "dropped": self.dropped,
+                "clock": self.clock.status() if self.clock is not None else None}  # fmt: skip

@@ -92,7 +92,7 @@ def run(sc, out_dir, progress=print):
             for t_del, data in camera.capture(t, world):
                 clock.at(int(t_del * 1e6), lambda data=data, t_del=t_del: sup.datagram(data, t_del))
 
-    robot.every(int(round(1e6 / sc["camera"]["fps"])), shoot)
+    robot.every(camera.period_us(), shoot)  # the phone's own steady clock (period drift)
     total = duration(sc)
     blackouts = sc["imu"]["blackouts"]
     step_s = 1.0

@@ -8,7 +8,7 @@ from pi import state as S
 from pi.settings import filter_settings
 
 R_IMU = np.array([120.0, 140.0])
-EPS = np.array([1e-3, 1e-3, 1e-6, 1e-3, 1e-3, 1e-6, 1e-3, 1e-3, 1e-6])  # per state, its units
+EPS = np.array([1e-3, 1e-3, 1e-6, 1e-3, 1e-3, 1e-6, 1e-3, 1e-3, 1e-6, 1e-6])  # per state, its units
 
 
 def _states(seed, n=6):
@@ -23,6 +23,7 @@ def _states(seed, n=6):
         x[S.OM] = rng.uniform(-3, 3)
         x[S.BIAS] = rng.uniform(-100, 100, 2)
         x[S.PSI] = rng.uniform(-2.5, 2.5)
+        x[S.DLY] = rng.uniform(0.1, 0.3)
         out.append(x)
     return out
 
@@ -48,13 +49,17 @@ def _close(analytic, numeric):
 MEASURE = {
     "imu_yaw": lambda x: M.imu_yaw(x, 0.3, 0.003),
     "camera_pose": lambda x: M.camera_pose(x, R_IMU, (1000.0, 800.0, 0.4), 2.0, 0.01, 0.015),
+    # the delay state (0.1-0.3 s) observed on a pose stamped with a 160 ms delay
+    "camera_pose_delay": lambda x: M.camera_pose(
+        x, R_IMU, (1000.0, 800.0, 0.4), 2.0, 0.01, 0.015, 0.16
+    ),
     "commanded_twist": lambda x: M.commanded_twist(x, R_IMU, 300.0, -100.0, 0.5, 30.0, 0.3),
     "zero_velocity": lambda x: M.zero_velocity(x, 2.0, 0.002),
 }
 
 
 def test_every_measurement_is_checked():
-    assert set(MEASURE) == set(M.MEASUREMENTS)
+    assert set(MEASURE) - {"camera_pose_delay"} == set(M.MEASUREMENTS)
 
 
 @pytest.mark.parametrize("name", sorted(MEASURE))
