@@ -41,6 +41,7 @@ __all__ = ("Ekf", "Filter", "wrap", "yaw_from_quaternion")
 TABLE_CENTRE = (1500.0, 1000.0)  # mm: where a filter that lost its numbers waits for a camera pose
 MAX_STEP = 1.0  # s: a longer predict step is bounded (covariance still grows)
 SINGULAR_NLL = 50.0  # NLL charged for a camera innovation whose covariance is not positive definite
+DELAY_SETTLE = 1.0  # s after a (re-)initialisation before camera poses teach the delay state
 STEP_SLACK = 1e-9  # s: an EKF step is due when the accumulated time reaches 1/ekf_hz less this
 
 
@@ -116,7 +117,8 @@ class Ekf(Filter):
         self.reinits = 0
         self.bad_input = 0
         self.ekf_steps = 0
-        self._q, self._q_dt = None, None  # the last process noise and its step (s)
+        self._q, self._q_dt = None, None
+        self._init_t = -1e9  # time of the last (re-)initialisation (s)  # the last process noise and its step (s)
 
     # ---- public inputs -----------------------------------------------------------------------
     def imu(self, t, ax, ay, yaw):
@@ -191,11 +193,11 @@ class Ekf(Filter):
         return self._dly[0], math.sqrt(self._dly[1])
 
     def _set_horizon(self):
-        """Horizon (s) long enough for the delay learnt plus two sigma, at most delay_max."""
+        """Horizon (s) long enough for the delay learnt plus one sigma (the margin holds the jitter), at most delay_max."""
         s = self.s
         d, sd = self.delay()
         self.horizon = max(s.cam_delay if not s.delay_learn else 0.0,
-                           min(s.delay_max, d + 2.0 * sd)) + s.horizon_margin  # fmt: skip
+                           min(s.delay_max, d + sd)) + s.horizon_margin  # fmt: skip
 
     def centre(self, x=None):
         """Robot centre (mm, table) and yaw of a state vector."""
@@ -329,6 +331,11 @@ class Ekf(Filter):
         # within the slip prior), doubted by that prior; the position by how far the robot moves in
         # the delay's doubt on top (issue 14).
         vx, vy, wz = self._command_at(t)
+        # Commands older than t are history: the velocity above already holds the newest of them.
+        self._buf.commands_until(t)
+        self._cmd = (vx, vy, wz)
+        self._cmd_prev = (t, vx, vy, wz)
+        self._init_t = t
         speed = math.hypot(vx, vy)
         if speed > 0.0 or wz != 0.0:
             rx, ry = self.r[0] * c - self.r[1] * sn, self.r[0] * sn + self.r[1] * c
@@ -345,8 +352,22 @@ class Ekf(Filter):
         self._acc.clear()
         self.initialized = True
         self.rejected_in_row = 0
-        self._out.reset(self.x[S.PX], self.x[S.PY], self.x[S.VX], self.x[S.VY])
+        self._out_reset(t)
         self._set_horizon()
+
+    def _out_reset(self, t):
+        """Output predictor from the state at t: the samples since t at its velocity, so the pose
+        is current at once even when the filter starts while moving."""
+        out, x = self._out, self.x
+        px, py, vx, vy = x[S.PX], x[S.PY], x[S.VX], x[S.VY]
+        out.reset(px, py, vx, vy)
+        if vx == 0.0 and vy == 0.0:
+            return
+        for i, (t_s, _bx, _by, _yaw) in enumerate(self._buf.imu):
+            if t_s > t:
+                out.ring[(self._k_ekf + i) % out.size] = (px + vx * (t_s - t), py + vy * (t_s - t), vx, vy)
+        if out.t is not None and out.t > t:
+            out.o = [px + vx * (out.t - t), py + vy * (out.t - t), vx, vy]
 
     def _command_at(self, t):
         """The newest command (body mm/s, mm/s, rad/s) at or before t, the EKF's or a buffered one."""
@@ -433,6 +454,10 @@ class Ekf(Filter):
         inn, H, R = M.camera_pose(
             self.x, self.r, (x, y, theta), sxy, sth, self.s.cam_time_sigma, d_used
         )
+        if self.t - self._init_t < DELAY_SETTLE:
+            # Just (re-)initialised: position and velocity are still settling and would be taken
+            # for a delay error; the delay waits.
+            H[:, S.DLY] = 0.0
         Sm = H @ self.P @ H.T + R
         try:
             d2 = float(inn @ np.linalg.solve(Sm, inn))

@@ -97,7 +97,7 @@ class CameraRig:
             )
             lost = self.rng.random() < net["loss"]
             d = max(0.0, net["delay_ms"] + net["jitter_ms"] * self.rng.standard_normal()) / 1000.0
-            t_del = t_arrival + age / 1000.0 + d
+            t_del = t_arrival + cam["processing_ms"] / 1000.0 + d  # sent after processing
             self.log.append((t_c, x, y, th, p.x, p.y, p.theta, None if lost else t_del, age / 1e3))
             if not lost:
                 out.append((t_del, data))

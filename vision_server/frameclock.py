@@ -44,9 +44,10 @@ def _quantile(v, q):
 class FrameClock:
     """Fit of arrivals a_k = T0 + k P + lateness (>= 0). period_s: a first guess (s) or None."""
 
-    def __init__(self, period_s=None, window=WINDOW):
+    def __init__(self, period_s=None, window=WINDOW, fixed=False):
         self.window = window
-        self.period = period_s  # s, fitted
+        self.period = period_s  # s, fitted (fixed: the nominal period is kept)
+        self.fixed = fixed and period_s is not None
         self.t0 = None  # s: envelope arrival of frame 0 (the stamp line)
         self.t_med = None  # s: median line's intercept (the CUSUM's centre)
         self.jitter = 0.0  # s: robust spread (1.48 MAD) of the residuals
@@ -114,7 +115,7 @@ class FrameClock:
             return
         h = n // 2
         slopes = [(a[i + h] - a[i]) / (ks[i + h] - ks[i]) for i in range(n - h) if ks[i + h] > ks[i]]
-        if slopes:
+        if slopes and not self.fixed:
             self.period = _median(slopes)
         p = self.period
         res = [a[i] - ks[i] * p for i in range(n)]
