@@ -454,9 +454,9 @@ class Ekf(Filter):
         inn, H, R = M.camera_pose(
             self.x, self.r, (x, y, theta), sxy, sth, self.s.cam_time_sigma, d_used
         )
-        if self.t - self._init_t < DELAY_SETTLE:
-            # Just (re-)initialised: position and velocity are still settling and would be taken
-            # for a delay error; the delay waits.
+        if self.t - self._init_t < DELAY_SETTLE or self._standstill(self.t):
+            # Just (re-)initialised, position and velocity still settling, would be taken for a
+            # delay error; standing still, there is nothing to learn from: the delay waits.
             H[:, S.DLY] = 0.0
         Sm = H @ self.P @ H.T + R
         try:
