@@ -117,8 +117,8 @@ class Ekf(Filter):
         self.reinits = 0
         self.bad_input = 0
         self.ekf_steps = 0
-        self._q, self._q_dt = None, None
-        self._init_t = -1e9  # time of the last (re-)initialisation (s)  # the last process noise and its step (s)
+        self._q, self._q_dt = None, None  # the last process noise and its step (s)
+        self._init_t = -1e9  # time of the last (re-)initialisation (s)
 
     # ---- public inputs -----------------------------------------------------------------------
     def imu(self, t, ax, ay, yaw):
@@ -193,7 +193,7 @@ class Ekf(Filter):
         return self._dly[0], math.sqrt(self._dly[1])
 
     def _set_horizon(self):
-        """Horizon (s) long enough for the delay learnt plus one sigma (the margin holds the jitter), at most delay_max."""
+        """Horizon (s): the delay learnt plus one sigma (at most delay_max), plus horizon_margin."""
         s = self.s
         d, sd = self.delay()
         self.horizon = max(s.cam_delay if not s.delay_learn else 0.0,
@@ -310,7 +310,11 @@ class Ekf(Filter):
 
     def _initialize(self, t, x, y, theta):
         s = self.s
-        if self.initialized and math.isfinite(self.x[S.DLY]) and math.isfinite(self.P[S.DLY, S.DLY]):
+        if (
+            self.initialized
+            and math.isfinite(self.x[S.DLY])
+            and math.isfinite(self.P[S.DLY, S.DLY])
+        ):
             self._dly = (float(self.x[S.DLY]), float(self.P[S.DLY, S.DLY]))
         self.x = np.zeros(S.N)
         self.x[S.DLY] = self._dly[0]
@@ -365,7 +369,12 @@ class Ekf(Filter):
             return
         for i, (t_s, _bx, _by, _yaw) in enumerate(self._buf.imu):
             if t_s > t:
-                out.ring[(self._k_ekf + i) % out.size] = (px + vx * (t_s - t), py + vy * (t_s - t), vx, vy)
+                out.ring[(self._k_ekf + i) % out.size] = (
+                    px + vx * (t_s - t),
+                    py + vy * (t_s - t),
+                    vx,
+                    vy,
+                )
         if out.t is not None and out.t > t:
             out.o = [px + vx * (out.t - t), py + vy * (out.t - t), vx, vy]
 

@@ -24,7 +24,7 @@ FILTER = (
     ("cam_delay", 0.150, 0.0, 1.0, "s", "capture-to-arrival delay not in the datagram's age"),
     ("delay_learn", 1, 0, 1, "0/1", "1: learn the camera delay online (a filter state), from cam_delay"),
     ("delay_sigma", 0.08, 0.001, 0.5, "s", "1-sigma doubt of cam_delay at the start (delay_learn)"),
-    ("delay_walk", 0.004, 0.0, 0.1, "s/sqrt(s)", "random walk of the camera delay (it drifts with load, Wi-Fi)"),
+    ("delay_walk", 0.004, 0.0, 0.1, "s/sqrt(s)", "random walk of the camera delay (load, Wi-Fi)"),
     ("delay_max", 0.5, 0.0, 1.0, "s", "largest camera delay learnt; the horizon stays long enough for it"),
     ("cam_sigma_scale", 1.0, 0.1, 100.0, "", "multiplies the camera's own sigmas"),
     ("cam_time_sigma", 0.015, 0.0, 0.5, "s", "1-sigma jitter of the camera delay: x speed, added to the sigma"),

@@ -262,6 +262,13 @@ def cmd_demo(args):
         os.path.join(out_dir, "plot.png"),
     )
     print_table([result])
+    if result.get("learnt_delay_ms") is not None:  # issue 14: learnt online while it drove
+        print(
+            "demo: camera delay learnt online %.0f ms +- %.0f (started from %.0f ms; the camera's "
+            "delay less the datagram's age was %s ms)"
+            % (result["learnt_delay_ms"], result["learnt_delay_sigma_ms"], delay * 1000,
+               "%.0f" % result["camera"]["delay_ms"] if result["camera"].get("delay_ms") else "?")
+        )  # fmt: skip
     print(
         "demo: plot %s, numbers %s, supervisor log %s"
         % (os.path.join(out_dir, "plot.png"), os.path.join(out_dir, "result.json"), result["log"])

@@ -41,6 +41,9 @@ def assemble(sc, truth, log_path, camera_stats, mode, wall_s, t_start=0.0):
         "wall_s": wall_s,
         "estimators": {n: estimator_metrics(e, truth, sc) for n, e in estimates.items()},
         "camera": camera_stats,
+        # The camera delay the filter learnt online (issue 14): its last value and 1-sigma (ms).
+        "learnt_delay_ms": log.delays[-1][1] * 1e3 if log.delays else None,
+        "learnt_delay_sigma_ms": log.delays[-1][2] * 1e3 if log.delays else None,
         "log": log_path,
         "log_problems": len(log.problems),
     }
@@ -95,19 +98,22 @@ def table(results):
             )
     lines.append("")
     lines.append(
-        "| scenario | camera poses | flip rate | camera mean error mm | camera latency ms |"
+        "| scenario | camera poses | flip rate | camera mean error mm | camera latency ms "
+        "| delay less age ms | learnt delay ms |"
     )
-    lines.append("|---|---|---|---|---|")
+    lines.append("|---|---|---|---|---|---|---|")
     for r in results:
         c = r["camera"]
         lines.append(
-            "| %s | %d | %.3f | %s | %s |"
+            "| %s | %d | %.3f | %s | %s | %s | %s |"
             % (
                 r["scenario"],
                 c["poses"],
                 c["flip_rate"],
                 f(c["pos_mean_err_mm"]),
                 f(c["latency_ms"]),
+                f(c.get("delay_ms")),
+                f(r.get("learnt_delay_ms")),
             )
         )
     return "\n".join(lines)

@@ -183,6 +183,10 @@ def cmd_run(args):
         preview = MjpegServer(args.preview_port)
         print("run: preview at http://127.0.0.1:%d/" % preview.port)
     frames = poses = bad_size = 0
+    # issue 14 (frame clock): --no-frame-clock stamps each pose with its frame's arrival
+    from vision_server.frameclock import FrameClock
+
+    fclock = None if args.no_frame_clock else FrameClock()
     t_report = time.monotonic()
     last_status = None
     t_end = None if args.duration is None else time.monotonic() + args.duration
@@ -207,8 +211,10 @@ def cmd_run(args):
                     print("run: frame skipped: %s" % e, flush=True)
                 continue
             frames += 1
+            # issue 14 (frame clock): stamp poses with the fitted capture clock, not the arrival
+            t_stamp = fclock.arrive(f.t) if fclock is not None else f.t
             for p in res.robots:
-                sender.send(p, f.t)
+                sender.send(p, t_stamp)
                 poses += 1
             if preview is not None:
                 from vision_server.preview import annotate
@@ -222,12 +228,24 @@ def cmd_run(args):
                         frames / max(time.monotonic() - t_report, 1e-3),
                         res.ms,
                     )
+                    if fclock is None
+                    else _clock_text(  # issue 14 (frame clock): fitted clock in the preview
+                        annotate(
+                            f.image,
+                            res,
+                            field,
+                            calib,
+                            frames / max(time.monotonic() - t_report, 1e-3),
+                            res.ms,
+                        ),
+                        fclock.text(),
+                    )  # fmt: skip
                 )
             now = time.monotonic()
             if now - t_report >= args.report_s:
                 cam = res.camera
                 print(
-                    "run: %.1f frames/s, %.1f poses/s, %.1f ms/frame, camera %s, source %s"
+                    "run: %.1f frames/s, %.1f poses/s, %.1f ms/frame, camera %s, source %s%s"
                     % (
                         frames / (now - t_report),
                         poses / (now - t_report),
@@ -236,6 +254,7 @@ def cmd_run(args):
                         if cam
                         else "NOT LOCATED (no table markers)",
                         src.status,
+                        "" if fclock is None else ", " + fclock.text(),  # issue 14 (frame clock)
                     ),
                     flush=True,
                 )
@@ -247,6 +266,12 @@ def cmd_run(args):
         if preview is not None:
             preview.close()
     return 0
+
+
+def _clock_text(img, text):
+    """issue 14 (frame clock): the fitted clock's line at the preview's bottom left."""
+    cv2.putText(img, text, (10, img.shape[0] - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 255, 255), 2)
+    return img
 
 
 def cmd_bench(args):
@@ -286,6 +311,11 @@ def main(argv=None):
     r.add_argument("--report-s", type=float, default=2.0, help="status line period (s)")
     r.add_argument("--duration", type=float, help="stop after this many seconds")
     r.add_argument("--loop", action="store_true", help="loop an image folder")
+    r.add_argument(  # issue 14 (frame clock)
+        "--no-frame-clock",
+        action="store_true",
+        help="stamp poses with their frame's arrival, not the fitted capture clock",
+    )
     c = sub.add_parser("calibrate", help="calibrate from chessboard or ChArUco views")
     c.add_argument(
         "--images", required=True, help="folder of calibration images (live: where to save)"

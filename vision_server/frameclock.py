@@ -15,8 +15,6 @@ and the frames since it started are re-indexed. The period is the median of slop
 window (Theil-Sen), robust to bursts and to a frame indexed one off.
 """
 
-import math
-
 WINDOW = 300  # frames in the fit (10 s at 30 fps): the phone's clock is steady
 MIN_FIT = 8  # frames before the line is used
 ENVELOPE_Q = 0.1  # quantile of the residuals the stamp line goes through (lower envelope)
@@ -114,7 +112,9 @@ class FrameClock:
                 self.period = (a[-1] - a[0]) / max(1, ks[-1] - ks[0])
             return
         h = n // 2
-        slopes = [(a[i + h] - a[i]) / (ks[i + h] - ks[i]) for i in range(n - h) if ks[i + h] > ks[i]]
+        slopes = [
+            (a[i + h] - a[i]) / (ks[i + h] - ks[i]) for i in range(n - h) if ks[i + h] > ks[i]
+        ]
         if slopes and not self.fixed:
             self.period = _median(slopes)
         p = self.period
