@@ -193,11 +193,13 @@ class Ekf(Filter):
         return self._dly[0], math.sqrt(self._dly[1])
 
     def _set_horizon(self):
-        """Horizon (s): the delay learnt plus one sigma (at most delay_max), plus horizon_margin."""
+        """Horizon (s) = the delay in use (at most delay_max) + horizon_margin: poses are stamped
+        with the delay in use, so they reach the horizon in time whatever the true delay is (the
+        delay state's lag term accounts for the difference)."""
         s = self.s
-        d, sd = self.delay()
-        self.horizon = max(s.cam_delay if not s.delay_learn else 0.0,
-                           min(s.delay_max, d + sd)) + s.horizon_margin  # fmt: skip
+        self.horizon = min(s.delay_max, max(self.delay()[0], 0.0)) + s.horizon_margin
+        if not s.delay_learn:
+            self.horizon = s.cam_delay + s.horizon_margin
 
     def centre(self, x=None):
         """Robot centre (mm, table) and yaw of a state vector."""

@@ -22,7 +22,7 @@ FILTER = (
     ("yaw_walk", 0.002, 0.0, 1.0, "rad/sqrt(s)", "IMU yaw offset random walk (game-RV drift)"),
     ("imu_yaw_noise", 0.003, 1e-5, 1.0, "rad", "1-sigma IMU yaw"),
     ("cam_delay", 0.150, 0.0, 1.0, "s", "capture-to-arrival delay not in the datagram's age"),
-    ("delay_learn", 1, 0, 1, "0/1", "1: learn the camera delay online (a filter state), from cam_delay"),
+    ("delay_learn", 0, 0, 1, "0/1", "1: learn the camera delay online (a filter state), from cam_delay"),
     ("delay_sigma", 0.08, 0.001, 0.5, "s", "1-sigma doubt of cam_delay at the start (delay_learn)"),
     ("delay_walk", 0.004, 0.0, 0.1, "s/sqrt(s)", "random walk of the camera delay (load, Wi-Fi)"),
     ("delay_max", 0.5, 0.0, 1.0, "s", "largest camera delay learnt; the horizon stays long enough for it"),

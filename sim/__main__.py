@@ -253,7 +253,7 @@ def cmd_demo(args):
     delay = tomllib.load(open(tuned_path, "rb"))["filter"]["cam_delay"]
     print("demo 3/3: the thesis' complex path with the learned delay (%.0f ms)" % (delay * 1000))
     sc = scenario.load("thesis_complex", seed=args.seed)
-    sc["filter"] = {"cam_delay": delay}
+    sc["filter"] = {"cam_delay": delay, "delay_learn": 1}  # and learn it on (issue 14)
     result = run_one(
         sc,
         "realtime",

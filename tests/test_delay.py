@@ -75,7 +75,7 @@ def test_frame_clock_with_45ms_jitter_halves_the_timing_noise():
 
 def test_standing_still_never_moves_the_learnt_delay():
     d = generate([Segment(t=20.0)], seed=3, cam_delay=0.2)
-    f = Ekf(filter_settings({"cam_delay": 0.15}))
+    f = Ekf(filter_settings({"cam_delay": 0.15, "delay_learn": 1}))
     seen = []
     run(f, events(d), on_output=lambda t, pose: seen.append(f.delay()[0]))
     assert max(abs(v - 0.15) for v in seen) < 1e-4  # no information, no change
@@ -90,7 +90,7 @@ def test_delay_learning_off_keeps_cam_delay():
 
 def _lockstep(name, tmp_path, **filt):
     sc = scenario.load(os.path.join(DATA, name + ".json"))
-    sc["filter"] = dict(filt)
+    sc["filter"] = {"delay_learn": 1, **filt}
     truth, log_path, camera, _wall = lockstep.run(sc, str(tmp_path), progress=None)
     log = read_log(log_path)
     est = np.array(log.estimates)
