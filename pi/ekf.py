@@ -86,7 +86,7 @@ class Ekf(Filter):
         self.horizon = s.cam_delay + s.horizon_margin  # s behind the newest IMU sample
         # The camera delay (s) and its variance (s^2) while no state holds them (before the first
         # pose): the setting, doubted by delay_sigma if it is learned (state DLY, issue 14).
-        self._dly = (s.cam_delay, s.delay_sigma**2 if s.delay_learn else 0.0)
+        self._dly = (s.cam_delay, s.delay_sigma**2)  # not learnt: a constant no update touches
         self.r = np.array([s.imu_x, s.imu_y])
         self._ci = math.cos(s.imu_yaw)
         self._si = math.sin(s.imu_yaw)
@@ -187,7 +187,10 @@ class Ekf(Filter):
 
     # ---- outputs -----------------------------------------------------------------------------
     def delay(self):
-        """(camera delay s, its 1-sigma s) as learnt: the state once initialised, else cam_delay."""
+        """(camera delay s, its 1-sigma s) as learnt: the state once initialised, else cam_delay;
+        (cam_delay, 0) when it is not learnt."""
+        if not self.s.delay_learn:
+            return self.s.cam_delay, 0.0
         if self.initialized:
             return float(self.x[S.DLY]), math.sqrt(max(0.0, float(self.P[S.DLY, S.DLY])))
         return self._dly[0], math.sqrt(self._dly[1])
@@ -351,7 +354,8 @@ class Ekf(Filter):
             sv = s.slip_floor + s.slip_frac * speed
             d[S.VEL] = max(s.init_sigma_v, sv) ** 2
             d[S.OM] = max(s.init_sigma_omega, s.slip_omega + s.slip_frac * abs(wz)) ** 2
-            d[S.POS] += (speed * math.sqrt(self._dly[1])) ** 2
+            if s.delay_learn:
+                d[S.POS] += (speed * math.sqrt(self._dly[1])) ** 2
         self.P = np.diag(d)
         self.t = t
         self._acc.t = t
@@ -465,7 +469,11 @@ class Ekf(Filter):
         inn, H, R = M.camera_pose(
             self.x, self.r, (x, y, theta), sxy, sth, self.s.cam_time_sigma, d_used
         )
-        if self.t - self._init_t < DELAY_SETTLE or self._standstill(self.t):
+        if (
+            not self.s.delay_learn
+            or self.t - self._init_t < DELAY_SETTLE
+            or self._standstill(self.t)
+        ):
             # Just (re-)initialised, position and velocity still settling, would be taken for a
             # delay error; standing still, there is nothing to learn from: the delay waits.
             H[:, S.DLY] = 0.0
