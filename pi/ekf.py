@@ -41,6 +41,7 @@ __all__ = ("Ekf", "Filter", "wrap", "yaw_from_quaternion")
 TABLE_CENTRE = (1500.0, 1000.0)  # mm: where a filter that lost its numbers waits for a camera pose
 MAX_STEP = 1.0  # s: a longer predict step is bounded (covariance still grows)
 SINGULAR_NLL = 50.0  # NLL charged for a camera innovation whose covariance is not positive definite
+DELAY_SETTLE = 1.0  # s after a (re-)initialisation before camera poses teach the delay state
 STEP_SLACK = 1e-9  # s: an EKF step is due when the accumulated time reaches 1/ekf_hz less this
 
 
@@ -83,6 +84,9 @@ class Ekf(Filter):
     def __init__(self, s):
         self.s = s
         self.horizon = s.cam_delay + s.horizon_margin  # s behind the newest IMU sample
+        # The camera delay (s) and its variance (s^2) while no state holds them (before the first
+        # pose): the setting, doubted by delay_sigma if it is learned (state DLY, issue 14).
+        self._dly = (s.cam_delay, s.delay_sigma**2)  # not learnt: a constant no update touches
         self.r = np.array([s.imu_x, s.imu_y])
         self._ci = math.cos(s.imu_yaw)
         self._si = math.sin(s.imu_yaw)
@@ -114,6 +118,7 @@ class Ekf(Filter):
         self.bad_input = 0
         self.ekf_steps = 0
         self._q, self._q_dt = None, None  # the last process noise and its step (s)
+        self._init_t = -1e9  # time of the last (re-)initialisation (s)
 
     # ---- public inputs -----------------------------------------------------------------------
     def imu(self, t, ax, ay, yaw):
@@ -158,9 +163,10 @@ class Ekf(Filter):
             self.bad_input += 1
             return False
         s = self.s
-        t_c = t_arrival - age - s.cam_delay
+        d = self.delay()[0]  # stamped with the delay learnt so far; its state corrects the rest
+        t_c = t_arrival - age - d
         z = (x, y, theta, max(sigma_xy * s.cam_sigma_scale, s.cam_sigma_min),
-             max(sigma_theta * s.cam_sigma_scale, s.cam_theta_sigma_min))  # fmt: skip
+             max(sigma_theta * s.cam_sigma_scale, s.cam_theta_sigma_min), d)  # fmt: skip
         if not self.initialized:
             for t_s, _bx, _by, yaw_s in self._buf.imu:  # the IMU yaw at the capture time aligns psi
                 if t_s <= t_c:
@@ -180,6 +186,24 @@ class Ekf(Filter):
         return True
 
     # ---- outputs -----------------------------------------------------------------------------
+    def delay(self):
+        """(camera delay s, its 1-sigma s) as learnt: the state once initialised, else cam_delay;
+        (cam_delay, 0) when it is not learnt."""
+        if not self.s.delay_learn:
+            return self.s.cam_delay, 0.0
+        if self.initialized:
+            return float(self.x[S.DLY]), math.sqrt(max(0.0, float(self.P[S.DLY, S.DLY])))
+        return self._dly[0], math.sqrt(self._dly[1])
+
+    def _set_horizon(self):
+        """Horizon (s) = the delay in use (at most delay_max) + horizon_margin: poses are stamped
+        with the delay in use, so they reach the horizon in time whatever the true delay is (the
+        delay state's lag term accounts for the difference)."""
+        s = self.s
+        self.horizon = min(s.delay_max, max(self.delay()[0], 0.0)) + s.horizon_margin
+        if not s.delay_learn:
+            self.horizon = s.cam_delay + s.horizon_margin
+
     def centre(self, x=None):
         """Robot centre (mm, table) and yaw of a state vector."""
         return M.centre(self.x if x is None else x, self.r)
@@ -290,7 +314,14 @@ class Ekf(Filter):
 
     def _initialize(self, t, x, y, theta):
         s = self.s
+        if (
+            self.initialized
+            and math.isfinite(self.x[S.DLY])
+            and math.isfinite(self.P[S.DLY, S.DLY])
+        ):
+            self._dly = (float(self.x[S.DLY]), float(self.P[S.DLY, S.DLY]))
         self.x = np.zeros(S.N)
+        self.x[S.DLY] = self._dly[0]
         c, sn = math.cos(theta), math.sin(theta)
         self.x[S.PX] = x + c * self.r[0] - sn * self.r[1]
         self.x[S.PY] = y + sn * self.r[0] + c * self.r[1]
@@ -303,13 +334,63 @@ class Ekf(Filter):
         d[S.OM] = s.init_sigma_omega**2
         d[S.BIAS] = s.bias_init**2
         d[S.PSI] = s.init_sigma_theta**2 if self._yaw is not None else s.init_sigma_psi**2
+        d[S.DLY] = self._dly[1]
+        # Starting while moving: the velocity is the commanded twist at t (the chassis follows it to
+        # within the slip prior), doubted by that prior; the position by how far the robot moves in
+        # the delay's doubt on top (issue 14).
+        vx, vy, wz = self._command_at(t)
+        # Commands older than t are history: the velocity above already holds the newest of them.
+        self._buf.commands_until(t)
+        self._cmd = (vx, vy, wz)
+        self._cmd_prev = (t, vx, vy, wz)
+        self._init_t = t
+        speed = math.hypot(vx, vy)
+        if speed > 0.0 or wz != 0.0:
+            rx, ry = self.r[0] * c - self.r[1] * sn, self.r[0] * sn + self.r[1] * c
+            self.x[S.VX] = c * vx - sn * vy - wz * ry  # v_imu = R v_body + om J R r
+            self.x[S.VY] = sn * vx + c * vy + wz * rx
+            self.x[S.OM] = wz
+            sv = s.slip_floor + s.slip_frac * speed
+            d[S.VEL] = max(s.init_sigma_v, sv) ** 2
+            d[S.OM] = max(s.init_sigma_omega, s.slip_omega + s.slip_frac * abs(wz)) ** 2
+            if s.delay_learn:
+                d[S.POS] += (speed * math.sqrt(self._dly[1])) ** 2
         self.P = np.diag(d)
         self.t = t
         self._acc.t = t
         self._acc.clear()
         self.initialized = True
         self.rejected_in_row = 0
-        self._out.reset(self.x[S.PX], self.x[S.PY])
+        self._out_reset(t)
+        self._set_horizon()
+
+    def _out_reset(self, t):
+        """Output predictor from the state at t: the samples since t at its velocity, so the pose
+        is current at once even when the filter starts while moving."""
+        out, x = self._out, self.x
+        px, py, vx, vy = x[S.PX], x[S.PY], x[S.VX], x[S.VY]
+        out.reset(px, py, vx, vy)
+        if vx == 0.0 and vy == 0.0:
+            return
+        for i, (t_s, _bx, _by, _yaw) in enumerate(self._buf.imu):
+            if t_s > t:
+                out.ring[(self._k_ekf + i) % out.size] = (
+                    px + vx * (t_s - t),
+                    py + vy * (t_s - t),
+                    vx,
+                    vy,
+                )
+        if out.t is not None and out.t > t:
+            out.o = [px + vx * (out.t - t), py + vy * (out.t - t), vx, vy]
+
+    def _command_at(self, t):
+        """The newest command (body mm/s, mm/s, rad/s) at or before t, the EKF's or a buffered one."""
+        cmd = self._cmd
+        for tc, vx, vy, wz in self._buf.cmd:
+            if tc > t:
+                break
+            cmd = (vx, vy, wz)
+        return cmd
 
     def _predict(self, dt, ax, ay):
         """Propagate dt seconds with body-frame acceleration (ax, ay) mm/s^2 (bias not removed)."""
@@ -402,8 +483,16 @@ class Ekf(Filter):
         )
 
     def _camera_update(self, z):
-        x, y, theta, sxy, sth = z
-        args = (self.r, (x, y, theta), sxy, sth, self.s.cam_time_sigma)
+        x, y, theta, sxy, sth, d_used = z
+        # Just (re-)initialised, position and velocity still settling, would be taken for a delay
+        # error; standing still, there is nothing to learn from: the delay waits (frozen).
+        frozen = (
+            not self.s.delay_learn
+            or self.t - self._init_t < DELAY_SETTLE
+            or self._standstill(self.t)
+        )
+        args = (self.r, (x, y, theta), sxy, sth, self.s.cam_time_sigma, d_used,
+                float(self.x[S.DLY]) if frozen else None)  # fmt: skip
         inn, Sm, gain = self._innovation(M.camera_pose, args)
         try:
             d2 = float(inn @ np.linalg.solve(Sm, inn))
@@ -428,6 +517,8 @@ class Ekf(Filter):
         self.rejected_in_row = 0
         self.accepted += 1
         self._fuse(inn, gain)
+        self.x[S.DLY] = min(max(self.x[S.DLY], 0.0), self.s.delay_max)
+        self._set_horizon()
         self._check()
         return True
 

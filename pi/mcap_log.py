@@ -175,6 +175,10 @@ class Tee:
     def ekf(self, t, x, y, theta):
         self._each("ekf", t, x, y, theta)
 
+    def delay(self, t, d, sigma):
+        """The learnt camera delay (s) and its 1-sigma (CSV only: the MCAP has it as a time series)."""
+        self._each("delay", t, d, sigma)
+
     def flush(self):
         self._each("flush")
 

@@ -189,7 +189,7 @@ class ParticleFilter(Ekf):
                 + et * et / (sth * sth + (ts * wz) ** 2))  # fmt: skip
 
     def _camera_update(self, z):
-        x, y, theta, sxy, sth = z
+        x, y, theta, sxy, sth = z[:5]  # (the delay the scheduler used: the PF learns none)
         s = self.s
         d2 = self._d2(x, y, theta, sxy, sth)
         lw = np.log(np.maximum(self.w, 1e-300)) - 0.5 * d2

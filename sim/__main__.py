@@ -48,7 +48,7 @@ def camera_from_log(log_path, cam_log, sc):
         }
     # The vision server does not pass capture times through, so each pose is matched to the capture,
     # within 0.5 s before its arrival, whose true pose it is closest to: that gives its true delay.
-    errs, flips, lats = [], 0, []
+    errs, flips, lats, dlys = [], 0, [], []
     for r in rows:
         win = np.nonzero((caps[:, 0] <= r[0]) & (caps[:, 0] >= r[0] - 0.5))[0]
         if not len(win):
@@ -62,12 +62,17 @@ def camera_from_log(log_path, cam_log, sc):
         else:
             errs.append(float(d[i]))
             lats.append(r[0] - caps[win[i], 0])
+            dlys.append(r[0] - r[4] - caps[win[i], 0])  # less the age the datagram carries
+    # Issue 14: latency_ms (arrival at the supervisor minus capture) includes the vision server's
+    # processing, which the datagram's age already reports; delay_ms (less the age) is what
+    # cam_delay is, the figure to compare with the delay pi.tune or the online estimate learn.
     return {
         "poses": len(rows),
         "frames": int(len(caps)),
         "flip_rate": flips / len(rows),
         "pos_mean_err_mm": float(np.mean(errs)) if errs else None,
         "latency_ms": float(np.mean(lats) * 1000),
+        "delay_ms": float(np.median(dlys) * 1000) if dlys else None,
     }
 
 
@@ -298,7 +303,7 @@ def cmd_demo(args):
     delay = tomllib.load(open(tuned_path, "rb"))["filter"]["cam_delay"]
     print("demo 3/3: the thesis' complex path with the learned delay (%.0f ms)" % (delay * 1000))
     sc = scenario.load("thesis_complex", seed=args.seed)
-    sc["filter"] = {"cam_delay": delay}
+    sc["filter"] = {"cam_delay": delay, "delay_learn": 1}  # and learn it online
     json_path = os.path.join(out_dir, "result.json")
     load = LoadSampler()
     try:
@@ -308,6 +313,13 @@ def cmd_demo(args):
     finally:
         load.stop()
     print_table([result])
+    if result.get("learnt_delay_ms") is not None:  # issue 14: learnt online while it drove
+        print(
+            "demo: camera delay learnt online %.0f ms +- %.0f (started from %.0f ms; the camera's "
+            "delay less the datagram's age was %s ms)"
+            % (result["learnt_delay_ms"], result["learnt_delay_sigma_ms"], delay * 1000,
+               "%.0f" % result["camera"]["delay_ms"] if result["camera"].get("delay_ms") else "?")
+        )  # fmt: skip
     checks = demo_conditions(result, sc, delay, load)
     result["conditions"] = [{"ok": ok, "text": text} for ok, text in checks]
     with open(json_path, "w") as f:
