@@ -40,6 +40,66 @@ def _marker_image(dictionary, mid, side_px, border_px):
     )
 
 
+class Body:
+    """A robot as the camera sees it: a box of its footprint (length x width, mm) and height (mm)
+    centred on (x, y) mm with yaw rad, a mast up to the marker plate where the marker sits higher
+    than the box, and the plate (marker id, at marker height mm) on top. v: table-frame twist
+    (vx mm/s, vy mm/s, wz rad/s) for motion blur and the rolling shutter."""
+
+    def __init__(self, mid, x, y, yaw, height, footprint=(300.0, 300.0), body_height=300.0,
+                 mast_mm=30.0, v=(0.0, 0.0, 0.0), grey=(150, 105, 85)):  # fmt: skip
+        self.mid, self.x, self.y, self.yaw, self.height = (
+            int(mid),
+            float(x),
+            float(y),
+            float(yaw),
+            float(height),
+        )
+        self.footprint = (float(footprint[0]), float(footprint[1]))
+        self.body_height = min(float(body_height), self.height)
+        self.mast_mm = float(mast_mm)
+        self.v = tuple(float(a) for a in v)
+        self.grey = grey  # top, sides along the robot's x, sides along its y (grey levels)
+
+
+def _slab(o, d, lo, hi):
+    """Ray-box entry: (t_near, axis of the entry face) per ray; t_near = inf where the ray misses.
+    o, d: three arrays each (x, y, z of origins and of directions, box frame); lo, hi: box corners."""
+    near = far = axis = None
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for k in range(3):
+            t1 = (lo[k] - o[k]) / d[k]
+            t2 = (hi[k] - o[k]) / d[k]
+            a, b = np.minimum(t1, t2), np.maximum(t1, t2)
+            if near is None:
+                near, far, axis = a, b, np.zeros(a.shape, np.int8)
+            else:
+                axis = np.where(a > near, np.int8(k), axis)
+                near, far = np.maximum(near, a), np.minimum(far, b)
+    return np.where((near <= far) & (near > 0), near, np.inf), axis
+
+
+def motion_kernel(dx_px, dy_px):
+    """Normalised line kernel along an image displacement (px): the blur of a moving object
+    exposed for the time it takes to move by (dx, dy). None if under half a pixel."""
+    n = math.hypot(dx_px, dy_px)
+    if n < 0.5:
+        return None
+    r = int(math.ceil(n / 2.0)) + 1
+    k = np.zeros((2 * r + 1, 2 * r + 1), np.float32)
+    steps = max(2, int(math.ceil(n * 4)))
+    for i in range(steps + 1):
+        f = i / steps - 0.5
+        x, y = r + f * dx_px, r + f * dy_px
+        x0, y0 = int(math.floor(x)), int(math.floor(y))
+        ax, ay = x - x0, y - y0
+        for xx, yy, w in ((x0, y0, (1 - ax) * (1 - ay)), (x0 + 1, y0, ax * (1 - ay)),
+                          (x0, y0 + 1, (1 - ax) * ay), (x0 + 1, y0 + 1, ax * ay)):  # fmt: skip
+            if 0 <= xx < k.shape[1] and 0 <= yy < k.shape[0]:
+                k[yy, xx] += w
+    return k / k.sum()
+
+
 class Renderer:
     """Frames of field (vision_server.field.Field) through calib (lens.Calibration) from camera."""
 
@@ -56,6 +116,16 @@ class Renderer:
         self._table = self._table_texture(table_grey)
         self._map_table()
         self._plates = {}
+
+    def move_camera(self, camera):
+        """The camera was moved (bumped): render from CameraPose camera from now on."""
+        self.camera = camera
+        w, h = self.size
+        u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+        norm = self.calib.normalized(np.column_stack([u.ravel(), v.ravel()]))
+        self._rays = camera.rays(norm).reshape(h, w, 3)
+        self._centre = camera.centre
+        self._map_table()
 
     def _table_texture(self, grey):
         tx, ty = self.field.size_mm
@@ -119,12 +189,22 @@ class Renderer:
             self._plates[key] = plate
         return self._plates[key]
 
-    def frame(self, robots=(), blur_px=0.0, noise=0.0, jpeg_quality=0, rng=None, plate_mm=160.0):
+    def frame(self, robots=(), blur_px=0.0, noise=0.0, jpeg_quality=0, rng=None, plate_mm=160.0,
+              bodies=(), exposure_s=0.0, rolling_shutter_s=0.0, gain=1.0):  # fmt: skip
         """Greyscale uint8 frame. robots: (marker id, x mm, y mm, yaw rad, marker height mm) of each
-        marker centre; blur_px: Gaussian sigma; noise: sigma in grey levels; jpeg_quality: 0 = none."""
+        marker centre, drawn as plates alone; bodies: Body robots (box, mast, plate) that hide what
+        lies behind them, each blurred along its image motion over exposure_s and seen through a
+        rolling shutter of rolling_shutter_s (top to bottom row, s; 0 = global); gain: exposure
+        factor on every grey level; blur_px: Gaussian sigma; noise: sigma in grey levels;
+        jpeg_quality: 0 = none."""
         img = cv2.remap(self._table, self._tmx, self._tmy, cv2.INTER_LINEAR, borderValue=25)
         for mid, x, y, yaw, height in robots:
             self._draw_plate(img, mid, x, y, yaw, height, plate_mm)
+        c = self._centre
+        for b in sorted(bodies, key=lambda b: -math.hypot(b.x - c[0], b.y - c[1])):
+            self._draw_body(img, b, exposure_s, rolling_shutter_s, plate_mm)  # far ones first
+        if gain != 1.0:
+            img = np.clip(img.astype(np.float32) * gain + 0.5, 0, 255).astype(np.uint8)
         if blur_px > 0:
             img = cv2.GaussianBlur(img, (0, 0), blur_px)
         if noise > 0:
@@ -168,6 +248,89 @@ class Renderer:
         patch = cv2.remap(plate, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         region = img[y0:y1, x0:x1]
         region[inside] = patch[inside]
+
+    def _body_bbox(self, b, pad_mm, plate_mm):
+        """Pixel box (x0, y0, x1, y1) holding body b with pad_mm around it, or None off-frame."""
+        hl = max(0.5 * math.hypot(*b.footprint), 0.75 * plate_mm) + pad_mm
+        pts = np.array([[b.x + sx * hl, b.y + sy * hl, z] for sx in (-1, 1) for sy in (-1, 1)
+                        for z in (0.0, b.height)])  # fmt: skip
+        pix = self.calib.project(pts, self.camera.rvec, self.camera.tvec)
+        if not np.all(np.isfinite(pix)):
+            return None
+        w, h = self.size
+        x0, y0 = np.floor(pix.min(axis=0)).astype(int) - 4
+        x1, y1 = np.ceil(pix.max(axis=0)).astype(int) + 4
+        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+        if x1 <= x0 or y1 <= y0:
+            return None
+        return x0, y0, x1, y1
+
+    def _draw_body(self, img, b, exposure_s, rolling_shutter_s, plate_mm):
+        """Ray-cast body b (box, mast, plate; nearest surface wins) into img in place."""
+        vx, vy, wz = b.v
+        pad = math.hypot(vx, vy) * (abs(rolling_shutter_s) + exposure_s) + 10.0
+        box = self._body_bbox(b, pad, plate_mm)
+        if box is None:
+            return
+        x0, y0, x1, y1 = box
+        d = self._rays[y0:y1, x0:x1]
+        cz = self._centre
+        # Rolling shutter: each row sees the robot where it is at that row's time.
+        rows = np.arange(y0, y1, dtype=np.float64)
+        dt = rolling_shutter_s * (rows / self.size[1] - 0.5)
+        bx = (b.x + vx * dt)[:, None]
+        by = (b.y + vy * dt)[:, None]
+        yaw = (b.yaw + wz * dt)[:, None]
+        cs, sn = np.cos(yaw), np.sin(yaw)
+        ox, oy = cz[0] - bx, cz[1] - by
+        # Camera centre and rays in the robot's frame (per row, for the rolling shutter).
+        o = (cs * ox + sn * oy, -sn * ox + cs * oy, np.full_like(ox, cz[2]))
+        dl = (cs * d[..., 0] + sn * d[..., 1], -sn * d[..., 0] + cs * d[..., 1], d[..., 2])
+        length, width = b.footprint
+        hb = b.body_height
+        lo, hi = np.array([-length / 2, -width / 2, 0.0]), np.array([length / 2, width / 2, hb])
+        t_box, ax_box = _slab(o, dl, lo, hi)
+        m = b.mast_mm / 2.0
+        if b.height - hb > 5.0:
+            t_mast, ax_mast = _slab(o, dl, np.array([-m, -m, hb]), np.array([m, m, b.height]))
+        else:
+            t_mast, ax_mast = np.full(t_box.shape, np.inf), ax_box
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_pl = (b.height - o[2]) / dl[2]
+        lx = o[0] + t_pl * dl[0]
+        ly = o[1] + t_pl * dl[1]
+        half = plate_mm / 2.0
+        t_pl = np.where((t_pl > 0) & (np.abs(lx) < half) & (np.abs(ly) < half), t_pl, np.inf)
+        top, side_x, side_y = b.grey
+        shade = np.array([side_x, side_y, top], np.float32)  # by the axis of the face hit
+        col = np.zeros(t_box.shape, np.float32)
+        best = np.minimum(np.minimum(t_box, t_mast), t_pl)
+        hit = np.isfinite(best)
+        sel = hit & (t_box <= best)
+        col[sel] = shade[ax_box[sel]]
+        sel = hit & (t_mast <= best) & (t_box > best)
+        col[sel] = 0.8 * shade[ax_mast[sel]]
+        sel = hit & (t_pl <= best)
+        if np.any(sel):
+            plate = self._plate(b.mid, self.field.robot(b.mid).size, plate_mm)
+            mx = np.where(sel, (lx + half) / _PLATE_PX_MM - 0.5, 0).astype(np.float32)
+            my = np.where(sel, (half - ly) / _PLATE_PX_MM - 0.5, 0).astype(np.float32)
+            patch = cv2.remap(plate, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            col[sel] = patch[sel]
+        alpha = hit.astype(np.float32)
+        if exposure_s > 0:
+            # The marker's image velocity times the exposure time: a line kernel along it.
+            ends = np.array([[b.x, b.y, b.height],
+                             [b.x + vx * exposure_s, b.y + vy * exposure_s, b.height]])  # fmt: skip
+            pix = self.calib.project(ends, self.camera.rvec, self.camera.tvec)
+            k = motion_kernel(*(pix[1] - pix[0]))
+            if k is not None:
+                col = cv2.filter2D(col * alpha, -1, k, borderType=cv2.BORDER_CONSTANT)
+                alpha = cv2.filter2D(alpha, -1, k, borderType=cv2.BORDER_CONSTANT)
+                col = col / np.maximum(alpha, 1e-4)
+        region = img[y0:y1, x0:x1].astype(np.float32)
+        out = region * (1.0 - alpha) + col * alpha + 0.5
+        img[y0:y1, x0:x1] = np.clip(out, 0, 255).astype(np.uint8)
 
 
 def render_board(
