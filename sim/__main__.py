@@ -17,6 +17,7 @@ import sys
 import numpy as np
 
 from sim import report, scenario
+from sim.metrics import event_metrics
 
 OUT = "out"
 
@@ -138,6 +139,13 @@ def run_one(sc, mode, out_dir, json_path=None, plot_path=None, progress=print):
         truth, log_path, camera, wall = lockstep.run(sc, out_dir, progress)
         save_truth(log_path, truth)
         result, estimates = report.assemble(sc, truth, log_path, camera.stats(), mode, wall)
+        if sc["opponents"]:
+            opp = camera.opponent_stats()
+            result["opponents"] = {"mistaken_for_ours": camera.mistaken,
+                                   "rmse_mm": {k: v["rmse_mm"] for k, v in opp.items()},
+                                   "poses": {k: v["poses"] for k, v in opp.items()}}  # fmt: skip
+        if sc["events"]:
+            result["events"] = event_metrics(sc, estimates["ekf"], truth, camera.cam_log)
         cam_log = camera.log
     else:
         from sim import realtime

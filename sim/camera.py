@@ -1,15 +1,22 @@
 """The simulated overhead camera: rendered frames from the true pose, through the real vision server's
-Locator, into pose datagrams that cross a lossy, late network (host)."""
+Locator, into pose datagrams that cross a lossy, late network (host).
+
+Our robot and the opponents are bodies (box, mast, marker plate) that hide table markers and each
+other; with an exposure time they blur along their image motion; the mast can be bumped (bump())
+and the light can change (gain).
+"""
 
 import math
 
+import cv2
 import numpy as np
 
 from protocol import datagram
 from vision_server.field import Field, Robot
+from vision_server.geometry import CameraPose
 from vision_server.lens import Calibration
 from vision_server.locator import Locator
-from vision_server.render import Renderer, look_at
+from vision_server.render import Body, Renderer, look_at
 
 
 def lens_for(cam):
@@ -25,7 +32,8 @@ def lens_for(cam):
 class CameraRig:
     """capture(t, world) renders a frame and returns the datagrams with their delivery times (s)."""
 
-    def __init__(self, sc, rng, field_name="eurobot2025", key=None):
+    def __init__(self, sc, rng, field_name="eurobot2025", key=None, opponents=()):
+        """opponents: sim.opponents.Opponent of the scenario (their truth, for bodies and metrics)."""
         self.sc = sc
         cam = sc["camera"]
         rb = sc["robot"]
@@ -36,9 +44,50 @@ class CameraRig:
         self.locator = Locator(self.field, self.calib)
         self.rng = rng
         self.key = key
+        self.opponents = {o.marker_id: o for o in opponents}
+        self.gain = 1.0
         self.seq = 0
         self.frames = 0
         self.log = []  # (t_capture, true x, y, th, est x, y, th, t_delivery) per pose, None if lost
+        self.opp_log = []  # (t_capture, marker id, true x, y, est x, y) per opponent pose
+        self.mistaken = 0  # poses sent as ours that were an opponent's marker
+        self.cam_log = []  # (t, vision server's camera centre error mm, camera moves seen)
+
+    def bump(self, dx_mm=0.0, dy_mm=0.0, dz_mm=0.0, yaw_deg=0.0, pitch_deg=0.0):
+        """The mast moved: the camera's centre by (dx, dy, dz) mm (table frame), turned by yaw_deg
+        about the vertical and tilted by pitch_deg about its own x axis."""
+        R0, c0 = self.pose.R, self.pose.centre
+        a = math.radians(yaw_deg)
+        Rz = np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+        b = math.radians(pitch_deg)
+        Rx = np.array([[1, 0, 0], [0, math.cos(b), -math.sin(b)], [0, math.sin(b), math.cos(b)]])
+        R = Rx @ R0 @ Rz.T  # world -> camera: turn the world under it, then tilt the camera
+        c = c0 + np.array([dx_mm, dy_mm, dz_mm], dtype=np.float64)
+        rvec, _ = cv2.Rodrigues(R)
+        self.pose = CameraPose(rvec.ravel(), -R @ c)
+        self.renderer.move_camera(self.pose)
+
+    def bodies(self, t, world):
+        """Body of our robot (as the world has it now) and of each opponent at t (s)."""
+        rb = self.sc["robot"]
+        x, y, th = world.marker_pose()
+        length, width, height = rb["body_mm"]
+        out = [Body(rb["marker_id"], x, y, th, rb["marker_height_mm"], (length, width), height,
+                    v=world.table_twist(), z=world.z)]  # fmt: skip
+        for o in self.opponents.values():
+            ox, oy, oth = o.pose(t)
+            length, width, height = o.body_mm
+            out.append(Body(o.marker_id, ox, oy, oth, o.marker_height, (length, width), height,
+                            v=o.twist(t), grey=(135, 95, 75)))  # fmt: skip
+        return out
+
+    def render(self, t, world):
+        """The frame captured at t (s) of the world as it is now."""
+        cam = self.sc["camera"]
+        return self.renderer.frame(bodies=self.bodies(t, world), blur_px=cam["blur_px"],
+                                   noise=cam["noise"], rng=self.rng, gain=self.gain,
+                                   exposure_s=cam["exposure_ms"] / 1000.0,
+                                   rolling_shutter_s=cam["rolling_shutter_ms"] / 1000.0)  # fmt: skip
 
     def due(self, t):
         return not any(a <= t < b for a, b in self.sc["camera"]["blackouts"])
@@ -47,16 +96,25 @@ class CameraRig:
         """Datagrams [(t_delivery, bytes)] of a frame captured at t_c (s) of the world as it is now."""
         cam, net, rb = self.sc["camera"], self.sc["network"], self.sc["robot"]
         x, y, th = world.marker_pose()
-        img = self.renderer.frame([(rb["marker_id"], x, y, th, rb["marker_height_mm"])], blur_px=cam["blur_px"],
-                                  noise=cam["noise"], rng=self.rng)  # fmt: skip
+        img = self.render(t_c, world)
         self.frames += 1
         latency = (
             max(0.0, cam["latency_ms"] + cam["jitter_ms"] * self.rng.standard_normal()) / 1000.0
         )
         t_arrival = t_c + latency  # the frame reaches the vision server
         res = self.locator.process(img, t=t_arrival)
+        cam_est = self.locator.camera
+        err_c = (
+            None if cam_est is None else float(np.linalg.norm(cam_est.centre - self.pose.centre))
+        )
+        self.cam_log.append((t_c, err_c, self.locator.camera_moves))
         out = []
         for p in res.robots:
+            if p.id != rb["marker_id"]:
+                o = self.opponents.get(p.id)
+                if o is not None:
+                    ox, oy, _oth = o.pose(t_c)
+                    self.opp_log.append((t_c, p.id, ox, oy, p.x, p.y))
             self.seq += 1
             age = cam["processing_ms"]
             data = datagram.encode_pose(
@@ -65,9 +123,35 @@ class CameraRig:
             lost = self.rng.random() < net["loss"]
             d = max(0.0, net["delay_ms"] + net["jitter_ms"] * self.rng.standard_normal()) / 1000.0
             t_del = t_arrival + age / 1000.0 + d
+            if p.id != rb["marker_id"]:
+                if not lost:
+                    out.append((t_del, data))
+                continue
             self.log.append((t_c, x, y, th, p.x, p.y, p.theta, None if lost else t_del))
+            if not lost and self._nearer_an_opponent(t_c, p, x, y):
+                self.mistaken += 1
             if not lost:
                 out.append((t_del, data))
+        return out
+
+    def _nearer_an_opponent(self, t, p, x, y):
+        """A pose sent as ours that lies nearer an opponent than our robot (and 50 mm off ours)."""
+        d = math.hypot(p.x - x, p.y - y)
+        for o in self.opponents.values():
+            ox, oy, _ = o.pose(t)
+            if d > 50.0 and math.hypot(p.x - ox, p.y - oy) < d:
+                return True
+        return False
+
+    def opponent_stats(self):
+        """Per opponent: poses, the vision server's tracking RMSE against its truth (mm)."""
+        out = {}
+        for mid in self.opponents:
+            rows = [r for r in self.opp_log if r[1] == mid]
+            err = np.array([math.hypot(r[4] - r[2], r[5] - r[3]) for r in rows])
+            out[str(mid)] = {"poses": len(rows),
+                             "rmse_mm": float(np.sqrt(np.mean(err**2))) if len(err) else None,
+                             "max_mm": float(err.max()) if len(err) else None}  # fmt: skip
         return out
 
     def stats(self):

@@ -11,7 +11,9 @@ import time
 
 from pi.links import BoardPort
 from pi.supervisor import Supervisor
+from sim import events
 from sim.camera import CameraRig
+from sim.opponents import Opponent
 from sim.rig import Robot
 from sim.scenario import command_at, duration
 
@@ -69,7 +71,8 @@ def run(sc, out_dir, progress=print):
     os.makedirs(out_dir, exist_ok=True)
     cfg = supervisor_config(sc, os.path.join(out_dir, "logs"))
     sup = Supervisor(cfg, clock=now, ports=ports, sockets=False)
-    camera = CameraRig(sc, robot.rng)
+    camera = CameraRig(sc, robot.rng, opponents=[Opponent(sc, o) for o in sc["opponents"]])
+    events.schedule(sc, clock, world, emu, camera)
     robot.start()
     robot.every(1000, lambda dt: sup.pump(now()))
 

@@ -32,3 +32,64 @@ def error_series(est, truth, every=10):
     est = np.asarray(est).reshape(-1, 4)[::every]
     pos, _yaw = errors(est, truth[:, 0], truth[:, 1:4])
     return est[:, 0], np.maximum(pos, 1e-3)
+
+
+RECOVERED_MM = 10.0  # an event is over for the filter once its error is back under this
+HOLD_S = 0.5  # ... and stays there this long
+
+
+def recovery_s(est, truth, t0, limit_mm=RECOVERED_MM, hold_s=HOLD_S):
+    """Seconds after t0 until the estimates' position error is under limit_mm and stays there for
+    hold_s (or to the end of the run); 0.0 if it never left; None if it never came back."""
+    est = np.asarray(est).reshape(-1, 4)
+    est = est[est[:, 0] >= t0]
+    if not len(est):
+        return None
+    pos, _yaw = errors(est, truth[:, 0], truth[:, 1:4])
+    bad = np.nonzero(pos >= limit_mm)[0]
+    if not len(bad):
+        return 0.0
+    for k, b in enumerate(bad):
+        i = b + 1
+        if i >= len(est):
+            return None
+        nxt = est[bad[k + 1], 0] if k + 1 < len(bad) else np.inf
+        if nxt - est[i, 0] >= hold_s:
+            return float(est[i, 0] - t0)
+    return None
+
+
+def event_metrics(sc, est, truth, cam_log):
+    """Per scenario event (file order): when it ended, how long the default filter took to be back
+    under RECOVERED_MM (recovered_s, from the end), its worst error meanwhile; for a camera bump,
+    when the vision server saw the move and re-solved its camera (cam_log from sim.camera)."""
+    from sim.scenario import event_end
+
+    est = np.asarray(est).reshape(-1, 4)
+    out = []
+    for e in sorted(sc["events"], key=lambda e: e["i"]):
+        t_end = event_end(e)
+        rec = recovery_s(est, truth, t_end)
+        win = est[(est[:, 0] >= e["t"]) & (est[:, 0] <= t_end + (rec if rec is not None else 5.0))]
+        worst = None
+        if len(win):
+            pos, _yaw = errors(win, truth[:, 0], truth[:, 1:4])
+            worst = float(pos.max())
+        m = {
+            "t": e["t"],
+            "kind": e["kind"],
+            "end_s": t_end,
+            "recovered_s": rec,
+            "max_err_mm": worst,
+        }
+        m.update(e[e["kind"]])
+        if e["kind"] == "camera_bump":
+            before = [r for r in cam_log if r[0] < e["t"]]
+            moves0 = before[-1][2] if before else 0
+            after = [r for r in cam_log if r[0] >= e["t"]]
+            seen = next((r[0] for r in after if r[2] > moves0), None)
+            m["camera_moved_seen_s"] = None if seen is None else seen - e["t"]
+            m["camera_err_before_mm"] = before[-1][1] if before else None
+            m["camera_err_after_mm"] = after[-1][1] if after else None
+        out.append(m)
+    return out

@@ -32,6 +32,8 @@ DEFAULTS = {
         "noise": 2.0,  # grey levels, 1-sigma
         "processing_ms": 8.0,  # vision server time per frame, reported as the datagram's age
         "blackouts": [],  # [[start s, end s], ...] no frames
+        "exposure_ms": 0.0,  # exposure time: robots blur along their image motion (0 = none)
+        "rolling_shutter_ms": 0.0,  # readout time top to bottom row (0 = global shutter)
     },
     "imu": {
         "rate_hz": 400.0,
@@ -45,9 +47,37 @@ DEFAULTS = {
     },
     "slip": 0.03,  # fraction of wheel speed lost and thrown sideways; more when braking hard
     "network": {"delay_ms": 5.0, "jitter_ms": 2.0, "loss": 0.0},
-    "robot": {"marker_id": 1, "marker_height_mm": 360.0, "imu_mm": [120.0, 140.0]},
+    "robot": {
+        "marker_id": 1,
+        "marker_height_mm": 360.0,
+        "imu_mm": [120.0, 140.0],
+        "body_mm": [300.0, 300.0, 300.0],  # length, width, height of the box the camera sees
+    },
     "filter": {},  # [filter] overrides for the supervisor (cam_delay defaults to the true delay)
+    "opponents": [],  # other robots: see OPPONENT
+    "events": [],  # [{"t": s, KIND: {...}}, ...]: see EVENTS
 }
+
+# An opponent: its own marker on its own mast, driving its own segments (same syntax as ours).
+OPPONENT = {
+    "marker_id": 6,
+    "start": {"x": 2400.0, "y": 1400.0, "theta_deg": 180.0},
+    "segments": [],
+    "marker_height_mm": 430.0,  # the rules' beacon support
+    "body_mm": [300.0, 300.0, 350.0],
+}
+
+# Timed events: kind -> (its keys with defaults, (key, low, high) bounds).
+EVENTS = {
+    "camera_bump": ({"dx_mm": 0.0, "dy_mm": 0.0, "dz_mm": 0.0, "yaw_deg": 0.0, "pitch_deg": 0.0},
+                    (("dx_mm", -500, 500), ("dy_mm", -500, 500), ("dz_mm", -500, 500),
+                     ("yaw_deg", -30, 30), ("pitch_deg", -30, 30))),
+    "kidnap": ({"x": None, "y": None, "theta_deg": 0.0, "duration_s": 1.0, "lift_mm": 100.0},
+               (("x", 0, 3000), ("y", 0, 2000), ("theta_deg", -360, 360),
+                ("duration_s", 0.2, 10.0), ("lift_mm", 0.0, 500.0))),
+    "lighting": ({"gain": None}, (("gain", 0.05, 4.0),)),
+    "imu_reset": ({}, ()),
+}  # fmt: skip
 
 
 class ScenarioError(ValueError):
@@ -102,37 +132,102 @@ def load(name_or_path, **overrides):
             sc[k] = v
     if not sc["name"]:
         sc["name"] = os.path.basename(path).rsplit(".", 1)[0]
+    sc["segments"] = segments(sc["segments"], path)
+    sc["opponents"] = [
+        _opponent(o, "%s: opponents[%d]" % (path, i)) for i, o in enumerate(sc["opponents"])
+    ]
+    ids = [sc["robot"]["marker_id"]] + [o["marker_id"] for o in sc["opponents"]]
+    if len(set(ids)) != len(ids):
+        raise ScenarioError("%s: marker ids %s are not all different" % (path, ids))
+    sc["events"] = _events(sc["events"], path)
+    sc["path"] = path
+    return sc
+
+
+def segments(raw, where):
+    """Segments in their full form {vx, vy, wz_deg, t, stop}; ScenarioError naming where and which."""
+    if not isinstance(raw, list):
+        raise ScenarioError("%s: segments must be a list" % where)
     segs = []
-    for i, s in enumerate(sc["segments"]):
+    for i, s in enumerate(raw):
+        if not isinstance(s, dict):
+            raise ScenarioError("%s: segment %d must be a table" % (where, i))
         if "stop" in s:
             segs.append({"vx": 0.0, "vy": 0.0, "wz_deg": 0.0, "t": float(s["stop"]), "stop": True})
         elif "t" in s:
             unknown = set(s) - {"vx", "vy", "wz_deg", "t"}
             if unknown:
                 raise ScenarioError(
-                    "%s: segment %d has unknown keys %s" % (path, i, sorted(unknown))
+                    "%s: segment %d has unknown keys %s" % (where, i, sorted(unknown))
                 )
             segs.append({"vx": float(s.get("vx", 0.0)), "vy": float(s.get("vy", 0.0)),
                          "wz_deg": float(s.get("wz_deg", 0.0)), "t": float(s["t"]), "stop": False})  # fmt: skip
         else:
-            raise ScenarioError("%s: segment %d needs t (s) or stop (s)" % (path, i))
+            raise ScenarioError("%s: segment %d needs t (s) or stop (s)" % (where, i))
     if not segs:
-        raise ScenarioError("%s: no segments" % path)
-    sc["segments"] = segs
-    sc["path"] = path
-    return sc
+        raise ScenarioError("%s: no segments" % where)
+    return segs
+
+
+def _opponent(raw, where):
+    if not isinstance(raw, dict):
+        raise ScenarioError("%s must be a table" % where)
+    o = _merge(OPPONENT, raw, where)
+    o["segments"] = segments(o["segments"], where)
+    return o
+
+
+def _events(raw, where):
+    """Events sorted by time, each {"t", "kind", "i" (index in the file), KIND: {key: value}}."""
+    if not isinstance(raw, list):
+        raise ScenarioError("%s: events must be a list" % where)
+    out = []
+    for i, e in enumerate(raw):
+        w = "%s: events[%d]" % (where, i)
+        kinds = [k for k in e if k != "t"] if isinstance(e, dict) else []
+        if not isinstance(e, dict) or "t" not in e or len(kinds) != 1 or kinds[0] not in EVENTS:
+            raise ScenarioError("%s must be {\"t\": s, KIND: {...}} with one KIND of %s"
+                                % (w, ", ".join(sorted(EVENTS))))  # fmt: skip
+        kind = kinds[0]
+        defaults, bounds = EVENTS[kind]
+        args = e[kind] if isinstance(e[kind], dict) else None
+        if args is None:
+            raise ScenarioError("%s: %s must be a table" % (w, kind))
+        unknown = set(args) - set(defaults)
+        if unknown:
+            raise ScenarioError("%s: %s has unknown keys %s (known: %s)"
+                                % (w, kind, sorted(unknown), ", ".join(sorted(defaults))))  # fmt: skip
+        v = dict(defaults, **args)
+        for key, lo, hi in bounds:
+            x = v[key]
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not lo <= x <= hi:
+                raise ScenarioError(
+                    "%s: %s.%s must be a number within %g to %g" % (w, kind, key, lo, hi)
+                )
+            v[key] = float(x)
+        t = e["t"]
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or t < 0:
+            raise ScenarioError("%s: t must be a time in s, >= 0" % w)
+        out.append({"t": float(t), "kind": kind, "i": i, kind: v})
+    return sorted(out, key=lambda e: e["t"])
+
+
+def event_end(e):
+    """Time (s) an event is over: a kidnap ends when the robot is put down, the others at once."""
+    return e["t"] + (e["kidnap"]["duration_s"] if e["kind"] == "kidnap" else 0.0)
 
 
 def duration(sc):
     return sc["settle_s"] + sum(s["t"] for s in sc["segments"])
 
 
-def command_at(sc, t):
-    """Body twist (mm/s, mm/s, rad/s) the robot program asks for at t (s from the start)."""
+def command_at(sc, t, segs=None):
+    """Body twist (mm/s, mm/s, rad/s) the robot program asks for at t (s from the start);
+    segs: an opponent's segments instead of ours."""
     t -= sc["settle_s"]
     if t < 0:
         return 0.0, 0.0, 0.0
-    for s in sc["segments"]:
+    for s in sc["segments"] if segs is None else segs:
         if t < s["t"]:
             return s["vx"], s["vy"], s["wz_deg"] * 3.141592653589793 / 180.0
         t -= s["t"]

@@ -6,6 +6,10 @@ limit, static friction), into a body twist through the mecanum forward kinematic
 sideways a slip fraction (more when braking hard), and integrates the pose. It also answers the
 BNO086 emulator's motion() with the true specific force at the IMU's corner, plus the sensor's
 noise, bias and bias drift, and its yaw with offset, drift and integrated gyro noise.
+
+A kidnap (kidnap()) lifts the robot off the table and puts it down elsewhere: for its duration the
+wheels turn in the air, the pose follows a smooth carry (minimum-jerk in x, y and yaw, up and down
+by lift_mm), and the IMU feels that carry's acceleration, vertical included.
 """
 
 import math
@@ -45,7 +49,46 @@ class World:
         self.t = 0.0
         self.truth = []  # (t, x, y, theta, vx_body, vy_body, wz)
         self._t_last_imu = None
-        self._acc_sum = [0.0, 0.0, 0.0]
+        self._acc_sum = [0.0, 0.0, 0.0, 0.0]  # sum ax dt, sum ay dt, sum dt, sum az dt
+        self.z = 0.0  # height of the robot off the table (mm): lifted by a kidnap
+        self.accel_z = 0.0  # vertical specific force without gravity, mm/s^2
+        self._carry = None  # (t0, duration, from (x, y, th), to (x, y, th), lift mm)
+
+    def kidnap(self, x, y, theta, duration_s, lift_mm):
+        """From now, carry the robot to (x, y mm, theta rad) over duration_s, lift_mm off the table."""
+        dth = (theta - self.th + math.pi) % (2 * math.pi) - math.pi
+        self._carry = (
+            self.t,
+            duration_s,
+            (self.x, self.y, self.th),
+            (x, y, self.th + dth),
+            lift_mm,
+        )
+
+    def reset_imu_yaw(self):
+        """The BNO086 reset itself: its game rotation vector starts again at yaw 0."""
+        self.yaw_err = -self.th
+
+    def table_twist(self):
+        """The robot centre's table-frame twist (vx mm/s, vy mm/s, wz rad/s)."""
+        vx, vy, wz = self.twist
+        c, s = math.cos(self.th), math.sin(self.th)
+        return c * vx - s * vy, s * vx + c * vy, wz
+
+    def _carried(self, t):
+        """Pose, table-frame velocity and height's acceleration of a carry at t, or None after it."""
+        t0, dur, a, b, lift = self._carry
+        tau = (t - t0) / dur
+        if tau >= 1.0:
+            return None
+        tau = max(0.0, tau)
+        sp = 10 * tau**3 - 15 * tau**4 + 6 * tau**5  # minimum jerk: 0 to 1, still at both ends
+        dsp = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / dur
+        pose = tuple(p + (q - p) * sp for p, q in zip(a, b))
+        vel = tuple((q - p) * dsp for p, q in zip(a, b))
+        z = 0.5 * lift * (1.0 - math.cos(2 * math.pi * tau))
+        az = lift * 2 * math.pi**2 / dur**2 * math.cos(2 * math.pi * tau)
+        return pose, vel, z, az
 
     def start(self):
         clock = machine.sim_clock
@@ -70,13 +113,24 @@ class World:
             tau = BRAKE_TAU_S if d == 0.0 else TAU_S
             self.w[i] += (target - self.w[i]) * min(1.0, dt / tau)
         vx, vy, wz = mecanum.forward(self.w, cs.wheel_radius, cs.half_wheelbase, cs.half_track)
-        # Slip: a fraction of the speed is lost and thrown sideways; hard braking slips more.
-        pvx, pvy, _pwz = self._prev_twist
-        decel = max(0.0, (math.hypot(pvx, pvy) - math.hypot(vx, vy)) / dt)
-        sl = self.sc["slip"] * (1.0 + min(2.0, decel / 2000.0))
-        avx = vx * (1 - sl) - self.side * sl * vy
-        avy = vy * (1 - sl) + self.side * sl * vx
-        awz = wz * (1 - 0.5 * sl)
+        carried = self._carried(self.t) if self._carry is not None else None
+        if carried is not None:  # in the air: the wheels turn, the robot goes where it is carried
+            (px, py, pth), (tvx, tvy, twz), self.z, self.accel_z = carried
+            c, s = math.cos(pth), math.sin(pth)
+            avx, avy, awz = c * tvx + s * tvy, -s * tvx + c * tvy, twz
+            vx, vy, wz = avx, avy, awz
+        else:
+            if self._carry is not None:  # put down
+                self.x, self.y, self.th = self._carry[3]
+                self._carry = None
+                self.z = self.accel_z = 0.0
+            # Slip: a fraction of the speed is lost and thrown sideways; hard braking slips more.
+            pvx, pvy, _pwz = self._prev_twist
+            decel = max(0.0, (math.hypot(pvx, pvy) - math.hypot(vx, vy)) / dt)
+            sl = self.sc["slip"] * (1.0 + min(2.0, decel / 2000.0))
+            avx = vx * (1 - sl) - self.side * sl * vy
+            avy = vy * (1 - sl) + self.side * sl * vx
+            awz = wz * (1 - 0.5 * sl)
         # Specific force at the IMU point, body frame: v_dot + om J v + alpha J r - om^2 r.
         ovx, ovy, owz = self.twist
         ax_b = (avx - ovx) / dt - awz * avy
@@ -91,13 +145,17 @@ class World:
         self._acc_sum[0] += ax_b * dt
         self._acc_sum[1] += ay_b * dt
         self._acc_sum[2] += dt
+        self._acc_sum[3] += self.accel_z * dt
         self._prev_twist = (vx, vy, wz)
         self.twist = (avx, avy, awz)
-        th_mid = self.th + 0.5 * awz * dt
-        c, s = math.cos(th_mid), math.sin(th_mid)
-        self.x += (c * avx - s * avy) * dt
-        self.y += (s * avx + c * avy) * dt
-        self.th += awz * dt
+        if carried is not None:
+            self.x, self.y, self.th = px, py, pth
+        else:
+            th_mid = self.th + 0.5 * awz * dt
+            c, s = math.cos(th_mid), math.sin(th_mid)
+            self.x += (c * avx - s * avy) * dt
+            self.y += (s * avx + c * avy) * dt
+            self.th += awz * dt
         self.truth.append((self.t, self.x, self.y, self.th, avx, avy, awz))
 
     def marker_pose(self):
@@ -115,11 +173,14 @@ class World:
         self.yaw_err += imu["yaw_drift"] * dt + imu["gyro_noise"] * dt * rng.standard_normal()
         n = imu["accel_noise"]
         acc = self._acc_sum
-        mean = (acc[0] / acc[2], acc[1] / acc[2]) if acc[2] > 0 else self.accel_body
-        acc[0] = acc[1] = acc[2] = 0.0
+        if acc[2] > 0:
+            mean = (acc[0] / acc[2], acc[1] / acc[2], acc[3] / acc[2])
+        else:
+            mean = self.accel_body + (self.accel_z,)
+        acc[0] = acc[1] = acc[2] = acc[3] = 0.0
         ax = mean[0] / 1000.0 + self.bias[0] + n * rng.standard_normal()
         ay = mean[1] / 1000.0 + self.bias[1] + n * rng.standard_normal()
-        az = n * rng.standard_normal()
+        az = mean[2] / 1000.0 + n * rng.standard_normal()
         yaw = self.th + self.yaw_err
         return (ax, ay, az), (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
 

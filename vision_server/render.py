@@ -44,10 +44,11 @@ class Body:
     """A robot as the camera sees it: a box of its footprint (length x width, mm) and height (mm)
     centred on (x, y) mm with yaw rad, a mast up to the marker plate where the marker sits higher
     than the box, and the plate (marker id, at marker height mm) on top. v: table-frame twist
-    (vx mm/s, vy mm/s, wz rad/s) for motion blur and the rolling shutter."""
+    (vx mm/s, vy mm/s, wz rad/s) for motion blur and the rolling shutter; z: mm off the table
+    (a robot lifted by hand)."""
 
     def __init__(self, mid, x, y, yaw, height, footprint=(300.0, 300.0), body_height=300.0,
-                 mast_mm=30.0, v=(0.0, 0.0, 0.0), grey=(150, 105, 85)):  # fmt: skip
+                 mast_mm=30.0, v=(0.0, 0.0, 0.0), grey=(150, 105, 85), z=0.0):  # fmt: skip
         self.mid, self.x, self.y, self.yaw, self.height = (
             int(mid),
             float(x),
@@ -60,6 +61,7 @@ class Body:
         self.mast_mm = float(mast_mm)
         self.v = tuple(float(a) for a in v)
         self.grey = grey  # top, sides along the robot's x, sides along its y (grey levels)
+        self.z = float(z)
 
 
 def _slab(o, d, lo, hi):
@@ -253,7 +255,7 @@ class Renderer:
         """Pixel box (x0, y0, x1, y1) holding body b with pad_mm around it, or None off-frame."""
         hl = max(0.5 * math.hypot(*b.footprint), 0.75 * plate_mm) + pad_mm
         pts = np.array([[b.x + sx * hl, b.y + sy * hl, z] for sx in (-1, 1) for sy in (-1, 1)
-                        for z in (0.0, b.height)])  # fmt: skip
+                        for z in (b.z, b.z + b.height)])  # fmt: skip
         pix = self.calib.project(pts, self.camera.rvec, self.camera.tvec)
         if not np.all(np.isfinite(pix)):
             return None
@@ -284,7 +286,7 @@ class Renderer:
         cs, sn = np.cos(yaw), np.sin(yaw)
         ox, oy = cz[0] - bx, cz[1] - by
         # Camera centre and rays in the robot's frame (per row, for the rolling shutter).
-        o = (cs * ox + sn * oy, -sn * ox + cs * oy, np.full_like(ox, cz[2]))
+        o = (cs * ox + sn * oy, -sn * ox + cs * oy, np.full_like(ox, cz[2] - b.z))
         dl = (cs * d[..., 0] + sn * d[..., 1], -sn * d[..., 0] + cs * d[..., 1], d[..., 2])
         length, width = b.footprint
         hb = b.body_height
@@ -320,8 +322,8 @@ class Renderer:
         alpha = hit.astype(np.float32)
         if exposure_s > 0:
             # The marker's image velocity times the exposure time: a line kernel along it.
-            ends = np.array([[b.x, b.y, b.height],
-                             [b.x + vx * exposure_s, b.y + vy * exposure_s, b.height]])  # fmt: skip
+            zm = b.z + b.height
+            ends = np.array([[b.x, b.y, zm], [b.x + vx * exposure_s, b.y + vy * exposure_s, zm]])
             pix = self.calib.project(ends, self.camera.rvec, self.camera.tvec)
             k = motion_kernel(*(pix[1] - pix[0]))
             if k is not None:
