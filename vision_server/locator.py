@@ -71,7 +71,7 @@ class Locator:
     """process(gray, t) -> Result. field: field.Field; calib: lens.Calibration."""
 
     def __init__(self, field, calib, params="tuned", recheck_every=30, full_every=10, moved_px=3.0,
-                 max_speed=3000.0, roi_margin_mm=60.0):  # fmt: skip
+                 max_speed=3000.0, roi_margin_mm=60.0, table_check=True):  # fmt: skip
         self.field = field
         self.calib = calib
         self.detector = cv2.aruco.ArucoDetector(field.dictionary, detector_parameters(params))
@@ -83,9 +83,10 @@ class Locator:
         self.tracks = {}
         self._corners = {}  # table marker id -> [sum of corner pixels (4, 2), count]
         self.moved_px = moved_px  # a table marker this far from its average (px): the camera moved
+        self.table_check = table_check  # between full frames, look at the table markers' regions
         self.frames = 0
         self.camera_moves = 0
-        self.counts = {"full": 0, "roi": 0, "gated": 0, "no_camera": 0}
+        self.counts = {"full": 0, "roi": 0, "gated": 0, "no_camera": 0, "table_moved": 0}
 
     # ---- camera ----------------------------------------------------------------------------------
     def table_points(self, corners, ids):
@@ -153,6 +154,30 @@ class Locator:
             self.camera = pose
             res.camera_updated = True
 
+    def _table_moved(self, gray):
+        """Between full frames: did most of the table markers found near their averaged corners move
+        by more than moved_px (the mast was bumped)? A marker hidden by a robot does not vote."""
+        h, w = gray.shape[:2]
+        found = moved = 0
+        for i, (acc, n) in self._corners.items():
+            if n < 2:
+                continue
+            c = acc / n
+            side = float(np.mean(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1)))
+            m = side + 4.0 * self.moved_px
+            x0, y0 = np.maximum(np.floor(c.min(axis=0) - m).astype(int), 0)
+            x1, y1 = np.minimum(np.ceil(c.max(axis=0) + m).astype(int), (w, h))
+            if x1 - x0 < 8 or y1 - y0 < 8:
+                continue
+            corners, ids, _ = self.detector.detectMarkers(gray[y0:y1, x0:x1])
+            for cc, j in zip(corners, [] if ids is None else ids.ravel()):
+                if int(j) == i:
+                    found += 1
+                    cc = cc.reshape(4, 2) + np.array([x0, y0], dtype=np.float32)
+                    if np.max(np.linalg.norm(cc - c, axis=1)) > self.moved_px:
+                        moved += 1
+        return moved > 0 and moved * 2 >= found
+
     # ---- frames ----------------------------------------------------------------------------------
     def process(self, gray, t=None):
         """Poses in one greyscale frame taken at t (s; wall time if None)."""
@@ -166,6 +191,9 @@ class Locator:
                 or any(tr.misses for tr in self.tracks.values())
                 or self.frames % self.recheck_every == 0)  # fmt: skip
         dets = []
+        if not full and self.table_check and self._table_moved(gray):
+            self.counts["table_moved"] += 1
+            full = True  # the camera moved: see the whole frame now, not at the next re-check
         if not full:
             for mid, tr in list(self.tracks.items()):
                 found = self._detect_roi(gray, mid, tr, t)
