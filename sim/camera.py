@@ -29,6 +29,18 @@ def lens_for(cam):
     return Calibration("pinhole", K, cam["distortion"], (w, h))
 
 
+def bumped(pose, dx_mm=0.0, dy_mm=0.0, dz_mm=0.0, yaw_deg=0.0, pitch_deg=0.0):
+    """CameraPose of a camera whose centre moved by (dx, dy, dz) mm (table frame), turned by yaw_deg
+    about the vertical through its centre and tilted by pitch_deg about its own x axis."""
+    a, b = math.radians(yaw_deg), math.radians(pitch_deg)
+    Rz = np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+    Rx = np.array([[1, 0, 0], [0, math.cos(b), -math.sin(b)], [0, math.sin(b), math.cos(b)]])
+    R = Rx @ pose.R @ Rz.T  # world -> camera: turn the world under it, then tilt the camera
+    c = pose.centre + np.array([dx_mm, dy_mm, dz_mm], dtype=np.float64)
+    rvec, _ = cv2.Rodrigues(R)
+    return CameraPose(rvec.ravel(), -R @ c)
+
+
 class CameraRig:
     """capture(t, world) renders a frame and returns the datagrams with their delivery times (s)."""
 
@@ -54,17 +66,8 @@ class CameraRig:
         self.cam_log = []  # (t, vision server's camera centre error mm, camera moves seen)
 
     def bump(self, dx_mm=0.0, dy_mm=0.0, dz_mm=0.0, yaw_deg=0.0, pitch_deg=0.0):
-        """The mast moved: the camera's centre by (dx, dy, dz) mm (table frame), turned by yaw_deg
-        about the vertical and tilted by pitch_deg about its own x axis."""
-        R0, c0 = self.pose.R, self.pose.centre
-        a = math.radians(yaw_deg)
-        Rz = np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
-        b = math.radians(pitch_deg)
-        Rx = np.array([[1, 0, 0], [0, math.cos(b), -math.sin(b)], [0, math.sin(b), math.cos(b)]])
-        R = Rx @ R0 @ Rz.T  # world -> camera: turn the world under it, then tilt the camera
-        c = c0 + np.array([dx_mm, dy_mm, dz_mm], dtype=np.float64)
-        rvec, _ = cv2.Rodrigues(R)
-        self.pose = CameraPose(rvec.ravel(), -R @ c)
+        """The mast moved (see bumped()): render from there from now on."""
+        self.pose = bumped(self.pose, dx_mm, dy_mm, dz_mm, yaw_deg, pitch_deg)
         self.renderer.move_camera(self.pose)
 
     def bodies(self, t, world):
