@@ -30,6 +30,10 @@ import numpy as np
 from pi import state as S
 
 _TWO_PI = 2.0 * math.pi
+# An IMU yaw that jumps by more than this between two samples (less than imu_timeout apart), beyond
+# the turn the state expects, is the sensor's reference restarting (a BNO086 reset starts its game
+# rotation vector again at 0), not motion: the robot turns at most ~10 rad/s, 0.5 rad in 50 ms.
+_YAW_STEP = 0.5  # rad
 
 
 def wrap(a):
@@ -112,6 +116,9 @@ class Ekf(Filter):
         self.reinits = 0
         self.bad_input = 0
         self.ekf_steps = 0
+        self._yaw_raw = None  # newest IMU yaw as received (rad)
+        self._yaw_shift = 0.0  # subtracted from every IMU yaw: the sum of its reference steps (rad)
+        self.yaw_resets = 0
 
     # ---- public inputs -----------------------------------------------------------------------
     def imu(self, t, ax, ay, yaw):
@@ -119,6 +126,7 @@ class Ekf(Filter):
         if not _finite(t, ax, ay, yaw) or (self._last_imu_t is not None and t <= self._last_imu_t):
             self.bad_input += 1
             return
+        yaw = self._continuous_yaw(t, yaw)
         c, s = self._ci, self._si
         bx = 1000.0 * (c * ax - s * ay)  # IMU frame -> body frame, mm/s^2
         by = 1000.0 * (s * ax + c * ay)
@@ -133,6 +141,16 @@ class Ekf(Filter):
             while len(self._imu_buf) > self._RING // 2:
                 self._imu_buf.popleft()
                 self._k_ekf += 1
+
+    def _continuous_yaw(self, t, yaw):
+        """IMU yaw (rad) with the sensor's reference steps taken out, so psi stays valid."""
+        raw, self._yaw_raw = self._yaw_raw, yaw
+        if raw is not None and t - self._last_imu_t <= self.s.imu_timeout:
+            step = wrap(yaw - raw - self.x[S.OM] * (t - self._last_imu_t))
+            if abs(step) > _YAW_STEP:
+                self._yaw_shift = wrap(self._yaw_shift + step)
+                self.yaw_resets += 1
+        return wrap(yaw - self._yaw_shift)
 
     def command(self, t, vx, vy, wz):
         """Twist the chassis is driving at t (body frame, mm/s, mm/s, rad/s), after its ramp."""
