@@ -39,3 +39,25 @@ def test_a_bumped_mast_is_seen_at_the_next_frame_not_the_next_recheck(table_chec
         assert err < 3.0, err
     else:  # without the check the robot is located from the old camera pose until a full frame
         assert loc.camera_moves == 0 and err > 10.0, err
+
+
+@pytest.mark.parametrize("step", [1.2, -2.5])
+def test_an_imu_yaw_reference_reset_does_not_move_the_estimate(step):
+    from pi.ekf import Ekf
+    from pi.runner import errors, run
+    from pi.settings import filter_settings
+    from sim.trajectory import Segment, events, generate
+
+    d = generate([Segment(t=1.0), Segment(300, 0, 0.5, 3.0), Segment(t=1.0)], seed=2)
+    imu = d["imu"].copy()
+    imu[imu[:, 0] >= 2.5, 3] = (imu[imu[:, 0] >= 2.5, 3] + step + np.pi) % (2 * np.pi) - np.pi
+    d["imu"] = imu  # the sensor reset itself at 2.5 s: its yaw starts again elsewhere
+    f = Ekf(filter_settings())
+    est = run(f, events(d))
+    pos, yaw = errors(est, d["t"], d["truth"])
+    late = est[:, 0] > 2.0
+    assert f.yaw_resets == 1 and f.reinits == 0
+    assert pos[late].max() < 5.0 and np.abs(yaw[late]).max() < 0.02, (
+        pos[late].max(),
+        yaw[late].max(),
+    )
