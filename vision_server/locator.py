@@ -15,6 +15,12 @@ import numpy as np
 from vision_server import geometry as G
 
 CORNER_NOISE_PX = 0.3  # corner localisation noise assumed for the sigma of a pose
+ODD_FRAMES = 30  # a table marker seen off its average this many frames in a row: average it anew
+
+
+def _camera_moved(moved, seen):
+    """The camera moved if at least two, and at least half, of the table markers seen moved."""
+    return moved >= 2 and 2 * moved >= seen
 
 
 def detector_parameters(kind="tuned"):
@@ -86,7 +92,8 @@ class Locator:
         self.table_check = table_check  # between full frames, look at the table markers' regions
         self.frames = 0
         self.camera_moves = 0
-        self.counts = {"full": 0, "roi": 0, "gated": 0, "no_camera": 0, "table_moved": 0}
+        self.counts = {"full": 0, "roi": 0, "gated": 0, "no_camera": 0, "table_moved": 0,
+                       "odd_markers": 0}  # fmt: skip
 
     # ---- camera ----------------------------------------------------------------------------------
     def table_points(self, corners, ids):
@@ -111,8 +118,13 @@ class Locator:
 
     def _update_camera(self, corners, ids, res):
         """The camera is fixed: average each table marker's corners over the frames (less noise,
-        and a pose from few markers stays put), and start again when they moved (the mast was bumped)."""
-        moved = 0
+        and a pose from few markers stays put), and start again when they moved (the mast was bumped).
+
+        The camera moved when at least two, and most, of the markers seen moved; one marker that
+        moved alone is partly hidden (a robot in front of it) or misread, and this frame's corners
+        of it are not used, unless it stays there for ODD_FRAMES frames (its average was the wrong one).
+        """
+        moved = {}
         seen = []
         for c, i in zip(corners, ids):
             i = int(i)
@@ -121,22 +133,28 @@ class Locator:
             c = np.asarray(c, dtype=np.float64).reshape(4, 2)
             seen.append(i)
             acc = self._corners.get(i)
-            if (
-                acc is not None
-                and np.max(np.linalg.norm(acc[0] / acc[1] - c, axis=1)) > self.moved_px
-            ):
-                moved += 1
-                acc = None
             if acc is None:
-                self._corners[i] = [c.copy(), 1]
+                self._corners[i] = [c.copy(), 1, 0]
+            elif np.max(np.linalg.norm(acc[0] / acc[1] - c, axis=1)) > self.moved_px:
+                moved[i] = c
             else:
                 acc[0] += c
                 acc[1] = min(acc[1] + 1, 10**6)
+                acc[2] = 0
         res.table_markers = seen
-        if moved and moved * 2 >= len(seen):
+        camera_moved = _camera_moved(len(moved), len(seen))
+        if camera_moved:
             # Most of what we see has moved: the camera did. Forget every average but this frame's.
             self.camera_moves += 1
             self._corners = {i: v for i, v in self._corners.items() if i in seen and v[1] == 1}
+            self._corners.update({i: [c.copy(), 1, 0] for i, c in moved.items()})
+        for i, c in moved.items() if not camera_moved else ():
+            acc = self._corners[i]
+            acc[2] += 1
+            self.counts["odd_markers"] += 1
+            if acc[2] >= ODD_FRAMES:
+                self._corners[i] = [c.copy(), 1, 0]
+        moved = camera_moved
         avg_ids = sorted(self._corners)
         if len(avg_ids) < 2:
             return
@@ -159,7 +177,7 @@ class Locator:
         by more than moved_px (the mast was bumped)? A marker hidden by a robot does not vote."""
         h, w = gray.shape[:2]
         found = moved = 0
-        for i, (acc, n) in self._corners.items():
+        for i, (acc, n, _odd) in self._corners.items():
             if n < 2:
                 continue
             c = acc / n
@@ -176,7 +194,7 @@ class Locator:
                     cc = cc.reshape(4, 2) + np.array([x0, y0], dtype=np.float32)
                     if np.max(np.linalg.norm(cc - c, axis=1)) > self.moved_px:
                         moved += 1
-        return moved > 0 and moved * 2 >= found
+        return _camera_moved(moved, found)
 
     # ---- frames ----------------------------------------------------------------------------------
     def process(self, gray, t=None):
