@@ -70,7 +70,8 @@ def event_metrics(sc, est, truth, cam_log):
     for e in sorted(sc["events"], key=lambda e: e["i"]):
         t_end = event_end(e)
         rec = recovery_s(est, truth, t_end)
-        win = est[(est[:, 0] >= e["t"]) & (est[:, 0] <= t_end + (rec if rec is not None else 5.0))]
+        t_win = t_end + (rec + HOLD_S if rec is not None else 5.0)
+        win = est[(est[:, 0] >= e["t"]) & (est[:, 0] <= t_win)]
         worst = None
         if len(win):
             pos, _yaw = errors(win, truth[:, 0], truth[:, 1:4])

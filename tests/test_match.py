@@ -61,3 +61,123 @@ def test_an_imu_yaw_reference_reset_does_not_move_the_estimate(step):
         pos[late].max(),
         yaw[late].max(),
     )
+
+
+def test_bodies_hide_table_markers_and_blur_runs_along_the_motion():
+    field, calib, r = _rig()
+    loc = Locator(field, calib)
+    parked = Body(6, 2400.0, 1250.0, 0.2, 430.0, body_height=350.0)  # in front of marker 23
+    res = loc.process(r.frame(bodies=[parked], blur_px=0.6), t=0.0)
+    assert 23 not in res.table_markers and {20, 21, 22} <= set(res.table_markers)
+    plate = Body(6, 2400.0, 1250.0, 0.0, 430.0, body_height=350.0)
+    res = Locator(field, calib).process(
+        r.frame(robots=[(6, 2400.0, 1250.0, 0.2, 430.0)], blur_px=0.6)
+    )
+    assert 23 in res.table_markers  # a plate alone (the old rendering) hides nothing below it
+    # 900 mm/s along the table's x, 10 ms exposure: the marker smears along image x only.
+    still = r.frame(bodies=[plate]).astype(np.float32)
+    moving = Body(6, 2400.0, 1250.0, 0.0, 430.0, body_height=350.0, v=(900.0, 0.0, 0.0))
+    blurred = r.frame(bodies=[moving], exposure_s=0.01).astype(np.float32)
+    from vision_server import geometry as G
+
+    corners = G.marker_corners(2400.0, 1250.0, 70.0, 0.0, z=430.0)
+    pix = calib.project(corners, r.camera.rvec, r.camera.tvec)
+    (x0, y0), (x1, y1) = pix.min(axis=0).astype(int), pix.max(axis=0).astype(int)
+    gx = [(np.diff(im[y0:y1, x0:x1], axis=1) ** 2).sum() for im in (still, blurred)]
+    gy = [(np.diff(im[y0:y1, x0:x1], axis=0) ** 2).sum() for im in (still, blurred)]
+    assert gx[1] / gx[0] < 0.5 * gy[1] / gy[0], (gx, gy)  # edges across the motion lose most
+
+
+def _cut(sc, seconds, tail_stop):
+    """sc's segments cut after seconds (s of segments), then a stop of tail_stop s."""
+    t, segs = 0.0, []
+    for s in sc["segments"]:
+        if t >= seconds:
+            break
+        segs.append(dict(s, t=min(s["t"], seconds - t)))
+        t += segs[-1]["t"]
+    segs.append({"vx": 0.0, "vy": 0.0, "wz_deg": 0.0, "t": tail_stop, "stop": True})
+    sc["segments"] = segs
+    return sc
+
+
+@pytest.fixture(scope="module")
+def short_match(tmp_path_factory):
+    """match_events cut to 11 s: both opponents, the mast bumped at 2.5 s while driving, the robot
+    carried 600 mm away at 6 s."""
+    from sim.__main__ import run_one
+
+    sc = _cut(scenario.load("match_events"), 4.5, 6.5)
+    ev = {e["kind"]: e for e in sc["events"]}
+    ev["camera_bump"]["t"] = 2.5
+    ev["kidnap"]["t"] = 6.0
+    ev["kidnap"]["kidnap"].update(x=1300.0, y=1200.0, theta_deg=45.0)
+    sc["events"] = [ev["camera_bump"], ev["kidnap"]]
+    return sc, run_one(sc, "lockstep", str(tmp_path_factory.mktemp("short_match")), progress=None)
+
+
+def test_a_bumped_mast_is_replaced_in_time_and_the_pose_never_strays(short_match):
+    _sc, r = short_match
+    (bump,) = [e for e in r["events"] if e["kind"] == "camera_bump"]
+    assert bump["camera_moved_seen_s"] is not None and bump["camera_moved_seen_s"] <= 2.0
+    assert bump["camera_err_after_mm"] < 10.0  # the vision server solved the new camera pose
+    assert bump["max_err_mm"] < 20.0, bump  # and the fused pose stayed right meanwhile
+
+
+def test_after_a_kidnap_the_filter_is_back_within_2_s(short_match):
+    _sc, r = short_match
+    (kid,) = [e for e in r["events"] if e["kind"] == "kidnap"]
+    assert kid["max_err_mm"] > 100.0  # it was lost: the test means something
+    assert kid["recovered_s"] is not None and kid["recovered_s"] <= 2.0, kid
+
+
+def test_no_opponent_marker_is_taken_for_ours_and_opponents_are_tracked(short_match):
+    sc, r = short_match
+    opp = r["opponents"]
+    assert opp["mistaken_for_ours"] == 0
+    for o in sc["opponents"]:
+        k = str(o["marker_id"])
+        assert opp["poses"][k] > 100 and opp["rmse_mm"][k] < 10.0, opp
+
+
+def test_motion_blur_at_900_mm_s_gives_no_flips(tmp_path):
+    from sim.__main__ import run_one
+
+    sc = _cut(scenario.load("fast"), 2.0, 0.5)  # 900 mm/s for 2 s
+    sc["camera"]["exposure_ms"] = 8.0
+    r = run_one(sc, "lockstep", str(tmp_path), progress=None)
+    assert r["camera"]["poses"] > 60 and r["camera"]["flip_rate"] == 0.0, r["camera"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [n for n in scenario.names() if n.startswith("match_")])
+def test_every_match_runs_without_taking_an_opponent_for_ours(name, tmp_path):
+    from sim.__main__ import run_one
+
+    r = run_one(scenario.load(name), "lockstep", str(tmp_path), progress=None)
+    assert r["opponents"]["mistaken_for_ours"] == 0
+    for e in r.get("events", []):
+        assert e["recovered_s"] is not None and e["recovered_s"] <= 2.0, e
+
+
+def test_one_table_marker_seen_off_does_not_move_the_camera_two_do():
+    from vision_server import geometry as G
+    from vision_server.locator import Result
+
+    field, calib, r = _rig()
+    loc = Locator(field, calib)
+    ids = [20, 23]  # a robot hides the other two
+
+    def corners(shift):
+        return [calib.project(G.marker_corners(m.x, m.y, m.size, m.yaw), r.camera.rvec, r.camera.tvec)
+                + shift.get(m.id, 0.0) for m in (field.markers[i] for i in ids)]  # fmt: skip
+
+    for _ in range(12):
+        loc._update_camera(corners({}), ids, Result())
+    cam0 = loc.camera.centre.copy()
+    # A robot beside marker 23 pulls its corners 6 px: that marker was misread, the camera is fixed.
+    for _ in range(5):
+        loc._update_camera(corners({23: np.array([6.0, 0.0])}), ids, Result())
+    assert loc.camera_moves == 0 and np.linalg.norm(loc.camera.centre - cam0) < 1.0
+    loc._update_camera(corners({20: np.array([6.0, 0.0]), 23: np.array([6.0, 0.0])}), ids, Result())
+    assert loc.camera_moves == 1  # both moved: the mast was bumped
