@@ -38,11 +38,12 @@ RECOVERED_MM = 10.0  # an event is over for the filter once its error is back un
 HOLD_S = 0.5  # ... and stays there this long
 
 
-def recovery_s(est, truth, t0, limit_mm=RECOVERED_MM, hold_s=HOLD_S):
+def recovery_s(est, truth, t0, t1=np.inf, limit_mm=RECOVERED_MM, hold_s=HOLD_S):
     """Seconds after t0 until the estimates' position error is under limit_mm and stays there for
-    hold_s (or to the end of the run); 0.0 if it never left; None if it never came back."""
+    hold_s (or to t1, the next event, or the end of the run); 0.0 if it never left; None if it was
+    not back by t1."""
     est = np.asarray(est).reshape(-1, 4)
-    est = est[est[:, 0] >= t0]
+    est = est[(est[:, 0] >= t0) & (est[:, 0] < t1)]
     if not len(est):
         return None
     pos, _yaw = errors(est, truth[:, 0], truth[:, 1:4])
@@ -61,16 +62,21 @@ def recovery_s(est, truth, t0, limit_mm=RECOVERED_MM, hold_s=HOLD_S):
 
 def event_metrics(sc, est, truth, cam_log):
     """Per scenario event (file order): when it ended, how long the default filter took to be back
-    under RECOVERED_MM (recovered_s, from the end), its worst error meanwhile; for a camera bump,
+    under RECOVERED_MM (recovered_s, from the end, before the next event), its worst error
+    meanwhile (max_err_mm, from the event's start); for a camera bump,
     when the vision server saw the move and re-solved its camera (cam_log from sim.camera)."""
     from sim.scenario import event_end
 
     est = np.asarray(est).reshape(-1, 4)
     out = []
+    starts = sorted(e["t"] for e in sc["events"])
     for e in sorted(sc["events"], key=lambda e: e["i"]):
         t_end = event_end(e)
-        rec = recovery_s(est, truth, t_end)
-        t_win = t_end + (rec + HOLD_S if rec is not None else 5.0)
+        t_next = min(
+            [t for t in starts if t > e["t"]] + [np.inf]
+        )  # the next event ends this one's window
+        rec = recovery_s(est, truth, t_end, t_next)
+        t_win = min(t_next, t_end + (rec + HOLD_S if rec is not None else 5.0))
         win = est[(est[:, 0] >= e["t"]) & (est[:, 0] <= t_win)]
         worst = None
         if len(win):

@@ -31,6 +31,7 @@ def world_main(args):
 
     from sim import scenario as scmod
     from sim.camera import CameraRig
+    from sim.opponents import Opponent
     from sim.rig import Robot
     from sim.transports import PtyPair
     from vision_server.preview import MjpegServer
@@ -42,7 +43,12 @@ def world_main(args):
     chassis, lift = robot.chassis, robot.lift
     ptys = {"chassis": PtyPair(), "lift_imu": PtyPair()}
     uarts = {"chassis": chassis.uart, "lift_imu": lift.uart}
-    camera = CameraRig(sc, rng)
+    # Opponents drive on the world's clock (from this process' start, a few seconds before ours).
+    camera = CameraRig(sc, rng, opponents=[Opponent(sc, o) for o in sc["opponents"]])
+    if sc["events"]:
+        print(
+            "sim realtime: events are played in lockstep mode only; ignored here", file=sys.stderr
+        )
     mjpeg = MjpegServer(0)
     camera.calib.save(args.calib_out)
     print(
@@ -63,13 +69,7 @@ def world_main(args):
         t = clock.now_us / 1e6
         if camera.due(t):
             x, y, th = world.marker_pose()
-            rb = sc["robot"]
-            img = camera.renderer.frame(
-                [(rb["marker_id"], x, y, th, rb["marker_height_mm"])],
-                blur_px=sc["camera"]["blur_px"],
-                noise=sc["camera"]["noise"],
-                rng=rng,
-            )
+            img = camera.render(t, world)
             lat = (
                 max(
                     0.0,

@@ -110,4 +110,23 @@ def table(results):
                 f(c["latency_ms"]),
             )
         )
+    match = [r for r in results if r.get("opponents") or r.get("events")]
+    if match:
+        lines += ["", "| scenario | opponent poses taken for ours | opponents' tracking RMSE mm |",
+                  "|---|---|---|"]  # fmt: skip
+        for r in match:
+            o = r.get("opponents") or {}
+            rm = ", ".join(
+                "%s: %s" % (k, f(v)) for k, v in sorted((o.get("rmse_mm") or {}).items())
+            )
+            lines.append(
+                "| %s | %s | %s |" % (r["scenario"], o.get("mistaken_for_ours", "-"), rm or "-")
+            )
+        lines += ["", "| scenario | event | t s | ekf back under 10 mm after s | ekf max error mm |",
+                  "|---|---|---|---|---|"]  # fmt: skip
+        for r in match:
+            for e in r.get("events", []):
+                lines.append("| %s | %s | %.1f | %s | %s |" % (r["scenario"], e["kind"], e["t"],
+                             "never" if e["recovered_s"] is None else "%.2f" % e["recovered_s"],
+                             f(e["max_err_mm"])))  # fmt: skip
     return "\n".join(lines)

@@ -181,3 +181,15 @@ def test_one_table_marker_seen_off_does_not_move_the_camera_two_do():
     assert loc.camera_moves == 0 and np.linalg.norm(loc.camera.centre - cam0) < 1.0
     loc._update_camera(corners({20: np.array([6.0, 0.0]), 23: np.array([6.0, 0.0])}), ids, Result())
     assert loc.camera_moves == 1  # both moved: the mast was bumped
+
+
+def test_recovery_time_is_measured_to_the_first_lasting_return_before_the_next_event():
+    from sim.metrics import recovery_s
+
+    t = np.arange(0.0, 10.0, 0.01)
+    truth = np.column_stack([t, np.zeros((len(t), 3))])
+    err = np.where((t > 3.0) & (t < 4.0), 50.0, 1.0) + np.where(np.abs(t - 4.2) < 0.02, 30.0, 0.0)
+    est = np.column_stack([t, err, np.zeros((len(t), 2))])
+    assert recovery_s(est, truth, 2.0) == pytest.approx(2.22, abs=0.02)  # the blip at 4.2 s counts
+    assert recovery_s(est, truth, 5.0) == 0.0
+    assert recovery_s(est, truth, 2.0, t1=3.5) is None  # not back before the next event
