@@ -36,6 +36,7 @@ def error_series(est, truth, every=10):
 
 RECOVERED_MM = 10.0  # an event is over for the filter once its error is back under this
 HOLD_S = 0.5  # ... and stays there this long
+CAMERA_OK_MM = 10.0  # the vision server's camera centre this near the true one: replaced
 
 
 def recovery_s(est, truth, t0, t1=np.inf, limit_mm=RECOVERED_MM, hold_s=HOLD_S):
@@ -64,7 +65,8 @@ def event_metrics(sc, est, truth, cam_log):
     """Per scenario event (file order): when it ended, how long the default filter took to be back
     under RECOVERED_MM (recovered_s, from the end, before the next event), its worst error
     meanwhile (max_err_mm, from the event's start); for a camera bump,
-    when the vision server saw the move and re-solved its camera (cam_log from sim.camera)."""
+    when the vision server saw the move and when its camera centre was back within CAMERA_OK_MM
+    of the moved camera's (cam_log from sim.camera)."""
     from sim.scenario import event_end
 
     est = np.asarray(est).reshape(-1, 4)
@@ -96,6 +98,8 @@ def event_metrics(sc, est, truth, cam_log):
             after = [r for r in cam_log if r[0] >= e["t"]]
             seen = next((r[0] for r in after if r[2] > moves0), None)
             m["camera_moved_seen_s"] = None if seen is None else seen - e["t"]
+            back = next((r[0] for r in after if r[1] is not None and r[1] < CAMERA_OK_MM), None)
+            m["camera_replaced_s"] = None if back is None else back - e["t"]
             m["camera_err_before_mm"] = before[-1][1] if before else None
             m["camera_err_after_mm"] = after[-1][1] if after else None
         out.append(m)

@@ -120,7 +120,7 @@ def test_a_bumped_mast_is_replaced_in_time_and_the_pose_never_strays(short_match
     _sc, r = short_match
     (bump,) = [e for e in r["events"] if e["kind"] == "camera_bump"]
     assert bump["camera_moved_seen_s"] is not None and bump["camera_moved_seen_s"] <= 2.0
-    assert bump["camera_err_after_mm"] < 10.0  # the vision server solved the new camera pose
+    assert bump["camera_replaced_s"] is not None and bump["camera_replaced_s"] <= 2.0, bump
     assert bump["max_err_mm"] < 20.0, bump  # and the fused pose stayed right meanwhile
 
 
