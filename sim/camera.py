@@ -71,12 +71,15 @@ class CameraRig:
         self.renderer.move_camera(self.pose)
 
     def bodies(self, t, world):
-        """Body of our robot (as the world has it now) and of each opponent at t (s)."""
+        """Body of our robot (as the world has it now; none if robot.body_mm is null) and of each
+        opponent at t (s)."""
         rb = self.sc["robot"]
-        x, y, th = world.marker_pose()
-        length, width, height = rb["body_mm"]
-        out = [Body(rb["marker_id"], x, y, th, rb["marker_height_mm"], (length, width), height,
-                    v=world.table_twist(), z=world.z)]  # fmt: skip
+        out = []
+        if rb["body_mm"] is not None:
+            x, y, th = world.marker_pose()
+            length, width, height = rb["body_mm"]
+            out.append(Body(rb["marker_id"], x, y, th, rb["marker_height_mm"], (length, width),
+                            height, v=world.table_twist(), z=world.z))  # fmt: skip
         for o in self.opponents.values():
             ox, oy, oth = o.pose(t)
             length, width, height = o.body_mm
@@ -85,15 +88,17 @@ class CameraRig:
         return out
 
     def render(self, t, world):
-        """The frame captured at t (s) of the world as it is now."""
-        cam = self.sc["camera"]
-        return self.renderer.frame(bodies=self.bodies(t, world), blur_px=cam["blur_px"],
+        """The frame captured at t (s) of the world as it is now. Without a body our robot is its
+        marker plate alone, as the renderer drew it before bodies."""
+        cam, rb = self.sc["camera"], self.sc["robot"]
+        plates = []
+        if rb["body_mm"] is None:
+            x, y, th = world.marker_pose()
+            plates = [(rb["marker_id"], x, y, th, rb["marker_height_mm"] + world.z)]
+        return self.renderer.frame(plates, bodies=self.bodies(t, world), blur_px=cam["blur_px"],
                                    noise=cam["noise"], rng=self.rng, gain=self.gain,
                                    exposure_s=cam["exposure_ms"] / 1000.0,
                                    rolling_shutter_s=cam["rolling_shutter_ms"] / 1000.0)  # fmt: skip
-
-    def due(self, t):
-        return not any(a <= t < b for a, b in self.sc["camera"]["blackouts"])
 
     def capture(self, t_c, world):
         """Datagrams [(t_delivery, bytes)] of a frame captured at t_c (s) of the world as it is now."""

@@ -51,7 +51,9 @@ DEFAULTS = {
         "marker_id": 1,
         "marker_height_mm": 360.0,
         "imu_mm": [120.0, 140.0],
-        "body_mm": [300.0, 300.0, 300.0],  # length, width, height of the box the camera sees
+        # [length, width, height] mm of the box the camera sees; null: the marker plate alone (as
+        # before bodies; the shipped scenarios but match_* keep it so their figures stay comparable)
+        "body_mm": None,
     },
     "filter": {},  # [filter] overrides for the supervisor (cam_delay defaults to the true delay)
     "opponents": [],  # other robots: see OPPONENT
