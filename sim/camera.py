@@ -100,6 +100,9 @@ class CameraRig:
                                    exposure_s=cam["exposure_ms"] / 1000.0,
                                    rolling_shutter_s=cam["rolling_shutter_ms"] / 1000.0)  # fmt: skip
 
+    def due(self, t):
+        return not any(a <= t < b for a, b in self.sc["camera"]["blackouts"])
+
     def capture(self, t_c, world):
         """Datagrams [(t_delivery, bytes)] of a frame captured at t_c (s) of the world as it is now."""
         cam, net, rb = self.sc["camera"], self.sc["network"], self.sc["robot"]
