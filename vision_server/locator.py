@@ -16,6 +16,16 @@ from vision_server import geometry as G
 
 CORNER_NOISE_PX = 0.3  # corner localisation noise assumed for the sigma of a pose
 ODD_FRAMES = 30  # a table marker seen off its average this many frames in a row: average it anew
+# A table marker's patch correlating less than this with the last full frame's has changed. Measured
+# on rendered frames (default camera): the camera moved 3 mm gives 0.89, 10 mm 0.46, 30 mm 0.2;
+# sensor noise (2 grey levels) and a light step to x0.6 leave it at 1.00.
+PATCH_NCC = 0.9
+
+
+def _unit(patch):
+    p = patch.astype(np.float32)
+    p -= p.mean()
+    return p / (p.std() + 1e-3)
 
 
 def _camera_moved(moved, seen):
@@ -90,6 +100,7 @@ class Locator:
         self._corners = {}  # table marker id -> [sum of corner pixels (4, 2), count]
         self.moved_px = moved_px  # a table marker this far from its average (px): the camera moved
         self.table_check = table_check  # between full frames, look at the table markers' regions
+        self._patches = {}  # table marker id -> (x0, y0, x1, y1, normalised patch) at the last full frame
         self.frames = 0
         self.camera_moves = 0
         self.counts = {"full": 0, "roi": 0, "gated": 0, "no_camera": 0, "table_moved": 0,
@@ -172,29 +183,26 @@ class Locator:
             self.camera = pose
             res.camera_updated = True
 
-    def _table_moved(self, gray):
-        """Between full frames: did most of the table markers found near their averaged corners move
-        by more than moved_px (the mast was bumped)? A marker hidden by a robot does not vote."""
+    def _table_patches(self, gray):
+        """Keep the image around each averaged table marker (zero mean, unit spread) as it is now."""
         h, w = gray.shape[:2]
-        found = moved = 0
+        self._patches = {}
         for i, (acc, n, _odd) in self._corners.items():
-            if n < 2:
-                continue
             c = acc / n
-            side = float(np.mean(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1)))
-            m = side + 4.0 * self.moved_px
-            x0, y0 = np.maximum(np.floor(c.min(axis=0) - m).astype(int), 0)
-            x1, y1 = np.minimum(np.ceil(c.max(axis=0) + m).astype(int), (w, h))
-            if x1 - x0 < 8 or y1 - y0 < 8:
-                continue
-            corners, ids, _ = self.detector.detectMarkers(gray[y0:y1, x0:x1])
-            for cc, j in zip(corners, [] if ids is None else ids.ravel()):
-                if int(j) == i:
-                    found += 1
-                    cc = cc.reshape(4, 2) + np.array([x0, y0], dtype=np.float32)
-                    if np.max(np.linalg.norm(cc - c, axis=1)) > self.moved_px:
-                        moved += 1
-        return _camera_moved(moved, found)
+            x0, y0 = np.maximum(np.floor(c.min(axis=0)).astype(int) - 3, 0)
+            x1, y1 = np.minimum(np.ceil(c.max(axis=0)).astype(int) + 3, (w, h))
+            if x1 - x0 >= 8 and y1 - y0 >= 8:
+                self._patches[i] = (x0, y0, x1, y1, _unit(gray[y0:y1, x0:x1]))
+
+    def _table_moved(self, gray):
+        """Between full frames: do most of the table markers' image patches no longer look as at the
+        last full frame (normalised correlation under PATCH_NCC)? The mast may have been bumped: a
+        full frame then decides. One patch alone changing is a robot passing in front of it."""
+        changed = 0
+        for x0, y0, x1, y1, ref in self._patches.values():
+            if float(np.mean(ref * _unit(gray[y0:y1, x0:x1]))) < PATCH_NCC:
+                changed += 1
+        return _camera_moved(changed, len(self._patches))
 
     # ---- frames ----------------------------------------------------------------------------------
     def process(self, gray, t=None):
@@ -225,6 +233,8 @@ class Locator:
             corners, ids, _ = self.detector.detectMarkers(gray)
             ids = [] if ids is None else ids.ravel().tolist()
             self._update_camera(corners, ids, res)
+            if self.table_check:
+                self._table_patches(gray)
             dets = [
                 (int(i), c.reshape(4, 2))
                 for c, i in zip(corners, ids)
