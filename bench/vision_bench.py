@@ -66,8 +66,9 @@ def bench(n=150):
             lat.append((time.perf_counter() - s) * 1000)
         out[key + "_plain_default"] = _stats(lat, time.perf_counter() - t0)
         sender = PoseSender(["127.0.0.1:%d" % sink.getsockname()[1]], key=b"0123456789abcdef")
-        for mode, full_every in (("full", 1), ("tracking", 10)):
-            loc = Locator(field, calib, full_every=full_every)
+        for mode, full_every, check in (("full", 1, True), ("tracking", 10, True),
+                                        ("tracking_no_table_check", 10, False)):  # fmt: skip
+            loc = Locator(field, calib, full_every=full_every, table_check=check)
             lat, t0, poses = [], time.perf_counter(), 0
             for k, f in enumerate(frames):
                 s = time.perf_counter()
@@ -105,7 +106,7 @@ def main():
     rows = []
     for size in ("1280x720", "1920x1080"):
         base = r[size + "_plain_default"]["fps"]
-        for mode in ("plain_default", "full", "tracking"):
+        for mode in ("plain_default", "full", "tracking", "tracking_no_table_check"):
             s = r[size + "_" + mode]
             rows.append(
                 (
@@ -114,6 +115,7 @@ def main():
                         "plain_default": "ArucoDetector, default parameters",
                         "full": "ours, full frame",
                         "tracking": "ours, tracking (full frame every 10th)",
+                        "tracking_no_table_check": "ours, tracking, no camera check between",
                     }[mode],
                     "%.0f" % s["fps"],
                     "%.2f" % s["median_ms"],
