@@ -37,6 +37,7 @@ def error_series(est, truth, every=10):
 RECOVERED_MM = 10.0  # an event is over for the filter once its error is back under this
 HOLD_S = 0.5  # ... and stays there this long
 CAMERA_OK_MM = 10.0  # the vision server's camera centre this near the true one: replaced
+WINDOW_S = 5.0  # an event's effects are looked for this long after it ends (or to the next event)
 
 
 def recovery_s(est, truth, t0, t1=np.inf, limit_mm=RECOVERED_MM, hold_s=HOLD_S):
@@ -63,7 +64,7 @@ def recovery_s(est, truth, t0, t1=np.inf, limit_mm=RECOVERED_MM, hold_s=HOLD_S):
 
 def event_metrics(sc, est, truth, cam_log):
     """Per scenario event (file order): when it ended, how long the default filter took to be back
-    under RECOVERED_MM (recovered_s, from the end, before the next event), its worst error
+    under RECOVERED_MM (recovered_s, from the end, within WINDOW_S and before the next event), its worst error
     meanwhile (max_err_mm, from the event's start); for a camera bump,
     when the vision server saw the move and when its camera centre was back within CAMERA_OK_MM
     of the moved camera's (cam_log from sim.camera)."""
@@ -74,11 +75,10 @@ def event_metrics(sc, est, truth, cam_log):
     starts = sorted(e["t"] for e in sc["events"])
     for e in sorted(sc["events"], key=lambda e: e["i"]):
         t_end = event_end(e)
-        t_next = min(
-            [t for t in starts if t > e["t"]] + [np.inf]
-        )  # the next event ends this one's window
+        # The next event, or WINDOW_S after this one, ends its window: later errors are the drive's.
+        t_next = min([t for t in starts if t > e["t"]] + [t_end + WINDOW_S])
         rec = recovery_s(est, truth, t_end, t_next)
-        t_win = min(t_next, t_end + (rec + HOLD_S if rec is not None else 5.0))
+        t_win = min(t_next, t_end + (rec + HOLD_S if rec is not None else WINDOW_S))
         win = est[(est[:, 0] >= e["t"]) & (est[:, 0] <= t_win)]
         worst = None
         if len(win):
