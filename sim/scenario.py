@@ -63,7 +63,7 @@ DEFAULTS = {
 # An opponent: its own marker on its own mast, driving its own segments (same syntax as ours).
 OPPONENT = {
     "marker_id": 6,
-    "start": {"x": 2400.0, "y": 1400.0, "theta_deg": 180.0},
+    "start": {"x": 2550.0, "y": 1000.0, "theta_deg": 180.0},
     "segments": [],
     "marker_height_mm": 430.0,  # the rules' beacon support
     "body_mm": [300.0, 300.0, 350.0],
