@@ -37,6 +37,11 @@ from pi.horizon import Accumulator, Buffers
 from pi.output import PX, PY, OutputPredictor
 
 __all__ = ("Ekf", "Filter", "wrap", "yaw_from_quaternion")
+_TWO_PI = 2.0 * math.pi
+# An IMU yaw that jumps by more than this between two samples (less than imu_timeout apart), beyond
+# the turn the state expects, is the sensor's reference restarting (a BNO086 reset starts its game
+# rotation vector again at 0), not motion: the robot turns at most ~10 rad/s, 0.5 rad in 50 ms.
+_YAW_STEP = 0.5  # rad
 
 TABLE_CENTRE = (1500.0, 1000.0)  # mm: where a filter that lost its numbers waits for a camera pose
 MAX_STEP = 1.0  # s: a longer predict step is bounded (covariance still grows)
@@ -119,6 +124,9 @@ class Ekf(Filter):
         self.ekf_steps = 0
         self._q, self._q_dt = None, None  # the last process noise and its step (s)
         self._init_t = -1e9  # time of the last (re-)initialisation (s)
+        self._yaw_raw = None  # newest IMU yaw as received (rad)
+        self._yaw_shift = 0.0  # subtracted from every IMU yaw: the sum of its reference steps (rad)
+        self.yaw_resets = 0
 
     # ---- public inputs -----------------------------------------------------------------------
     def imu(self, t, ax, ay, yaw):
@@ -126,6 +134,7 @@ class Ekf(Filter):
         if not _finite(t, ax, ay, yaw) or (self._last_imu_t is not None and t <= self._last_imu_t):
             self.bad_input += 1
             return
+        yaw = self._continuous_yaw(t, yaw)
         c, s = self._ci, self._si
         bx = 1000.0 * (c * ax - s * ay)  # IMU frame -> body frame, mm/s^2
         by = 1000.0 * (s * ax + c * ay)
@@ -144,6 +153,16 @@ class Ekf(Filter):
             while len(self._buf.imu) > self._RING // 2:
                 self._buf.imu.popleft()
                 self._k_ekf += 1
+
+    def _continuous_yaw(self, t, yaw):
+        """IMU yaw (rad) with the sensor's reference steps taken out, so psi stays valid."""
+        raw, self._yaw_raw = self._yaw_raw, yaw
+        if raw is not None and t - self._last_imu_t <= self.s.imu_timeout:
+            step = wrap(yaw - raw - self.x[S.OM] * (t - self._last_imu_t))
+            if abs(step) > _YAW_STEP:
+                self._yaw_shift = wrap(self._yaw_shift + step)
+                self.yaw_resets += 1
+        return wrap(yaw - self._yaw_shift)
 
     def command(self, t, vx, vy, wz):
         """Twist the chassis is driving at t (body frame, mm/s, mm/s, rad/s), after its ramp."""

@@ -21,6 +21,7 @@ try:
     from pi.plots import summary_plot
     from pi.progress import Progress
     from sim import kidnap, report, scenario
+    from sim.metrics import event_metrics
 except ModuleNotFoundError as _e:
     sys.exit(
         "sim: this Python (%s) has no %s: the simulator needs the development set. Run `make setup`"
@@ -155,6 +156,13 @@ def run_one(sc, mode, out_dir, json_path=None, plot_path=None, progress=print, l
         result, estimates = report.assemble(
             sc, truth, log_path, camera.stats(), mode, wall, motion=motion
         )
+        if sc["opponents"]:
+            opp = camera.opponent_stats()
+            result["opponents"] = {"mistaken_for_ours": camera.mistaken,
+                                   "rmse_mm": {k: v["rmse_mm"] for k, v in opp.items()},
+                                   "poses": {k: v["poses"] for k, v in opp.items()}}  # fmt: skip
+        if sc["events"]:
+            result["events"] = event_metrics(sc, estimates["ekf"], truth, camera.cam_log)
         cam_log = camera.log
     else:
         from sim import realtime

@@ -18,6 +18,22 @@ from vision_server.detect import Detector
 CORNER_NOISE_PX = G.CORNER_NOISE_PX  # corner localisation noise assumed for the sigma of a pose
 _COV_REUSE_MM = 100.0  # the camera's effect on a robot is recomputed when it moved this far
 _FUTILE_SKIP = 5  # full searches without the plain detector after it found none of the missing
+ODD_FRAMES = 30  # a table marker seen off its average this many frames in a row: average it anew
+# A table marker's patch correlating less than this with the last full frame's has changed. Measured
+# on rendered frames (default camera): the camera moved 3 mm gives 0.89, 10 mm 0.46, 30 mm 0.2;
+# sensor noise (2 grey levels) and a light step to x0.6 leave it at 1.00.
+PATCH_NCC = 0.9
+
+
+def _unit(patch):
+    p = patch.astype(np.float32)
+    p -= p.mean()
+    return p / (p.std() + 1e-3)
+
+
+def _camera_moved(moved, seen):
+    """The camera moved if at least two, and at least half, of the table markers seen moved."""
+    return moved >= 2 and 2 * moved >= seen
 
 
 def detector_parameters(kind="tuned"):
@@ -74,7 +90,7 @@ class Locator:
     """process(gray, t) -> Result. field: field.Field; calib: lens.Calibration."""
 
     def __init__(self, field, calib, params="tuned", recheck_every=30, full_every=10, moved_px=3.0,
-                 max_speed=3000.0, roi_margin_mm=60.0):  # fmt: skip
+                 max_speed=3000.0, roi_margin_mm=60.0, table_check=True):  # fmt: skip
         self.field = field
         self.calib = calib
         self.detector = cv2.aruco.ArucoDetector(field.dictionary, detector_parameters(params))
@@ -87,10 +103,12 @@ class Locator:
         self.tracks = {}
         self._corners = {}  # table marker id -> [sum of corner pixels (4, 2), count]
         self.moved_px = moved_px  # a table marker this far from its average (px): the camera moved
+        self.table_check = table_check  # between full frames, look at the table markers' regions
+        self._patches = {}  # table marker id -> (x0, y0, x1, y1, normalised patch) at the last full frame
         self.frames = 0
         self.camera_moves = 0
         self.counts = {"full": 0, "roi": 0, "gated": 0, "no_camera": 0, "fallback": 0,
-                       "kept_strong": 0}  # fmt: skip
+                       "kept_strong": 0, "table_moved": 0, "odd_markers": 0}  # fmt: skip
         self._futile = (frozenset(), 0)  # markers the plain detector missed too, searches since
         self._cam_cov = {}  # robot id -> (x, y, 2x2 covariance mm^2 the camera pose adds there)
 
@@ -123,8 +141,13 @@ class Locator:
 
     def _update_camera(self, corners, ids, res):
         """The camera is fixed: average each table marker's corners over the frames (less noise,
-        and a pose from few markers stays put), and start again when they moved (the mast was bumped)."""
-        moved = 0
+        and a pose from few markers stays put), and start again when they moved (the mast was bumped).
+
+        The camera moved when at least two, and most, of the markers seen moved; one marker that
+        moved alone is partly hidden (a robot in front of it) or misread, and this frame's corners
+        of it are not used, unless it stays there for ODD_FRAMES frames (its average was the wrong one).
+        """
+        moved = {}
         seen = []
         for c, i in zip(corners, ids):
             i = int(i)
@@ -133,22 +156,28 @@ class Locator:
             c = np.asarray(c, dtype=np.float64).reshape(4, 2)
             seen.append(i)
             acc = self._corners.get(i)
-            if (
-                acc is not None
-                and np.max(np.linalg.norm(acc[0] / acc[1] - c, axis=1)) > self.moved_px
-            ):
-                moved += 1
-                acc = None
             if acc is None:
-                self._corners[i] = [c.copy(), 1]
+                self._corners[i] = [c.copy(), 1, 0]
+            elif np.max(np.linalg.norm(acc[0] / acc[1] - c, axis=1)) > self.moved_px:
+                moved[i] = c
             else:
                 acc[0] += c
                 acc[1] = min(acc[1] + 1, 10**6)
+                acc[2] = 0
         res.table_markers = seen
-        if moved and moved * 2 >= len(seen):
+        camera_moved = _camera_moved(len(moved), len(seen))
+        if camera_moved:
             # Most of what we see has moved: the camera did. Forget every average but this frame's.
             self.camera_moves += 1
             self._corners = {i: v for i, v in self._corners.items() if i in seen and v[1] == 1}
+            self._corners.update({i: [c.copy(), 1, 0] for i, c in moved.items()})
+        for i, c in moved.items() if not camera_moved else ():
+            acc = self._corners[i]
+            acc[2] += 1
+            self.counts["odd_markers"] += 1
+            if acc[2] >= ODD_FRAMES:
+                self._corners[i] = [c.copy(), 1, 0]
+        moved = camera_moved
         avg_ids = sorted(self._corners)
         if len(avg_ids) < 2:
             return
@@ -172,6 +201,27 @@ class Locator:
         self._cam_cov = {}
         res.camera_updated = True
 
+    def _table_patches(self, gray):
+        """Keep the image around each averaged table marker (zero mean, unit spread) as it is now."""
+        h, w = gray.shape[:2]
+        self._patches = {}
+        for i, (acc, n, _odd) in self._corners.items():
+            c = acc / n
+            x0, y0 = np.maximum(np.floor(c.min(axis=0)).astype(int) - 3, 0)
+            x1, y1 = np.minimum(np.ceil(c.max(axis=0)).astype(int) + 3, (w, h))
+            if x1 - x0 >= 8 and y1 - y0 >= 8:
+                self._patches[i] = (x0, y0, x1, y1, _unit(gray[y0:y1, x0:x1]))
+
+    def _table_moved(self, gray):
+        """Between full frames: do most of the table markers' image patches no longer look as at the
+        last full frame (normalised correlation under PATCH_NCC)? The mast may have been bumped: a
+        full frame then decides. One patch alone changing is a robot passing in front of it."""
+        changed = 0
+        for x0, y0, x1, y1, ref in self._patches.values():
+            if float(np.mean(ref * _unit(gray[y0:y1, x0:x1]))) < PATCH_NCC:
+                changed += 1
+        return _camera_moved(changed, len(self._patches))
+
     # ---- frames ----------------------------------------------------------------------------------
     def process(self, gray, t=None):
         """Poses in one greyscale frame taken at t (s; wall time if None)."""
@@ -185,6 +235,9 @@ class Locator:
                 or any(tr.misses for tr in self.tracks.values())
                 or self.frames % self.recheck_every == 0)  # fmt: skip
         dets = []
+        if not full and self.table_check and self._table_moved(gray):
+            self.counts["table_moved"] += 1
+            full = True  # the camera moved: see the whole frame now, not at the next re-check
         if not full:
             for mid, tr in list(self.tracks.items()):
                 found = self._detect_roi(gray, mid, tr, t)
@@ -197,6 +250,8 @@ class Locator:
             self.counts["full"] += 1
             corners, ids = self.detect_full(gray)
             self._update_camera(corners, ids, res)
+            if self.table_check:
+                self._table_patches(gray)
             dets = [
                 (int(i), c.reshape(4, 2))
                 for c, i in zip(corners, ids)
