@@ -49,7 +49,11 @@ def test_status_pose_watch_and_commands_in_words(rig, capsys):  # noqa: F811 - t
     chassis.link.heartbeat(0, schema.CHASSIS_ESTOP)
     chassis.link.send(schema.CHASSIS_STATUS, (0, 0, 0, 0, 0, 0, 0, 0, 0, 0, schema.CHASSIS_ESTOP,
                                               1 << schema.F_ESTOP, 0, 120))  # fmt: skip
-    lift.link.send(schema.FAULT, (schema.F_LIFT_STALL, schema.NODE_LIFT_IMU, 0, 1))
+    # The IMU thread writes the same line: a frame of ours can be torn by its writes (the CRC drops
+    # it, as on a real line), so the fault is sent three times.
+    for _ in range(3):
+        lift.link.send(schema.FAULT, (schema.F_LIFT_STALL, schema.NODE_LIFT_IMU, 0, 1))
+        time.sleep(0.05)
     _poses(sup, udp, 1, 900, key=b"another-teams-key")
     time.sleep(0.6)
     code, text = _run(port, "status")
