@@ -446,6 +446,18 @@ def cmd_bench(args):
     return bench_main(args.real, args.rounds, args.out_dir)
 
 
+def _table_args(p, field_help, robots=False):
+    """--field and --dictionary (and --robot) of the subcommands that look at a table."""
+    p.add_argument("--field", default="eurobot2025", help=field_help + " (default eurobot2025)")
+    if robots:
+        p.add_argument(
+            "--robot", action="append", help="ID:HEIGHT_MM[:OFFSET_X:OFFSET_Y[:SIZE]] (repeat)"
+        )
+    p.add_argument(
+        "--dictionary", help="ArUco dictionary, e.g. DICT_4X4_250 (default: the field file's)"
+    )
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(
         prog="python -m vision_server",
@@ -456,15 +468,7 @@ def main(argv=None):
     r = sub.add_parser("run", help="serve robot poses over UDP")
     r.add_argument("--source", required=True, help="URL, camera index, video file or image folder")
     r.add_argument("--calib", required=True, help="calibration file (calibrate makes one)")
-    r.add_argument(
-        "--field", default="eurobot2025", help="field file or shipped name (default eurobot2025)"
-    )
-    r.add_argument(
-        "--robot", action="append", help="ID:HEIGHT_MM[:OFFSET_X:OFFSET_Y[:SIZE]] (repeat)"
-    )
-    r.add_argument(
-        "--dictionary", help="ArUco dictionary, e.g. DICT_4X4_250 (default: the field file's)"
-    )
+    _table_args(r, "field file or shipped name", robots=True)
     r.add_argument(
         "--send", action="append", default=[], help="HOST:PORT to send poses to (repeat)"
     )
@@ -505,15 +509,7 @@ def main(argv=None):
     lo = sub.add_parser("locate", help="camera and robot poses in one image")
     lo.add_argument("--image", required=True, help="a still of the table")
     lo.add_argument("--calib", required=True, help="calibration file")
-    lo.add_argument(
-        "--field", default="eurobot2025", help="field file or shipped name (a survey's output)"
-    )
-    lo.add_argument(
-        "--robot", action="append", help="ID:HEIGHT_MM[:OFFSET_X:OFFSET_Y[:SIZE]] (repeat)"
-    )
-    lo.add_argument(
-        "--dictionary", help="ArUco dictionary, e.g. DICT_4X4_250 (default: the field file's)"
-    )
+    _table_args(lo, "field file or shipped name (a survey's output)", robots=True)
     lo.add_argument("--json", help="write the result here")
     sv = sub.add_parser(
         "survey",
@@ -532,10 +528,7 @@ def main(argv=None):
     )
     sv.add_argument("--count", type=int, default=10, help="frames to take from --source")
     sv.add_argument("--calib", required=True, help="calibration file")
-    sv.add_argument(
-        "--field", default="eurobot2025", help="field file or shipped name: the rules' layout"
-    )
-    sv.add_argument("--dictionary", help="ArUco dictionary (default: the field file's)")
+    _table_args(sv, "field file or shipped name: the rules' layout")
     sv.add_argument("--out", required=True, help="field file to write")
     sv.add_argument(
         "--marker-size-mm",
@@ -564,8 +557,7 @@ def main(argv=None):
     mh.add_argument("--source", help="or take --count frames of this live source")
     mh.add_argument("--count", type=int, default=30, help="frames to take from --source")
     mh.add_argument("--calib", required=True, help="calibration file")
-    mh.add_argument("--field", default="eurobot2025", help="field file (a survey's output is best)")
-    mh.add_argument("--dictionary", help="ArUco dictionary (default: the field file's)")
+    _table_args(mh, "field file (a survey's output is best)")
     mh.add_argument("--id", type=int, required=True, help="the robot's marker id")
     mh.add_argument(
         "--size-mm", type=float, help="its printed black square side (default: the field's)"
