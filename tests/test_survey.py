@@ -147,6 +147,20 @@ def test_fast_detector_finds_every_marker_the_plain_one_finds_on_real_frames():
             assert np.max(np.linalg.norm(ours[int(i)] - c.reshape(4, 2), axis=1)) < 2.5
 
 
+def test_fast_detector_reads_a_marker_whose_plate_is_the_only_large_quad():
+    # CoordsDetection_test moved 4 px right and down (the frame reflected at its edges): at the reduced scale
+    # the quad of marker 20 (58 px) is lost and only the plate around it is traced, large and not a
+    # marker. That plate must still reach the full-resolution pass (it once was dropped for its size).
+    d = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_250)
+    g = cv2.imread(_real("CoordsDetection_test"), cv2.IMREAD_GRAYSCALE)
+    h, w = g.shape
+    moved = cv2.copyMakeBorder(g, 8, 8, 8, 8, cv2.BORDER_REFLECT)[4 : 4 + h, 4 : 4 + w].copy()
+    plain = cv2.aruco.ArucoDetector(d, cv2.aruco.DetectorParameters()).detectMarkers(moved)[1]
+    assert 20 in plain.ravel()
+    ours = Detector(d).detect(moved)[1]
+    assert set(plain.ravel()) <= set(ours.ravel())
+
+
 def test_dictionary_override_and_ids_outside_the_dictionary(tmp_path, capsys):
     base = ["locate", "--image", _real("CoordsDetection_test"), "--calib", CALIB, "--field",
             "eurobot2023", "--json", str(tmp_path / "o.json")]  # fmt: skip

@@ -123,7 +123,39 @@ def real(folder=REAL_DIR, dictionary=REAL_DICTIONARY, rounds=10):
                      "plain_cpu_ms": float(np.median(cp)), "ours_cpu_ms": float(np.median(co)),
                      "speedup": float(np.median(tp) / np.median(to))})  # fmt: skip
     return {"folder": folder, "dictionary": dictionary, "threads": cv2.getNumThreads(),
-            "frames": rows}  # fmt: skip
+            "frames": rows, "copies": copies(imgs, plain, ours)}  # fmt: skip
+
+
+def _copies(g):
+    """Copies of a real frame as another camera would give it: moved by a few px (edges
+    reflected), and scaled by 0.9-1.1 (cropped or grey-padded back to the frame's size)."""
+    h, w = g.shape
+    pad = cv2.copyMakeBorder(g, 8, 8, 8, 8, cv2.BORDER_REFLECT)
+    for dx, dy in ((0, 0), (1, 0), (0, 1), (1, 1), (2, 1), (3, 2), (5, 3), (7, 7)):
+        yield pad[4 + dy : 4 + dy + h, 4 + dx : 4 + dx + w]
+    for f in (0.9, 0.95, 1.05, 1.1):
+        r = cv2.resize(
+            g, None, fx=f, fy=f, interpolation=cv2.INTER_AREA if f < 1 else cv2.INTER_CUBIC
+        )
+        out = np.full((h, w), 128, np.uint8)
+        out[: min(h, r.shape[0]), : min(w, r.shape[1])] = r[:h, :w]
+        yield out
+
+
+def copies(imgs, plain, ours):
+    """Markers the plain detector finds on moved and rescaled copies of the frames, and the ones
+    ours misses there ({"copies", "plain_markers", "missed": [[frame, copy, id]]})."""
+    n, found, missed = 0, 0, []
+    for name, g in imgs:
+        for k, c in enumerate(_copies(g)):
+            c = np.ascontiguousarray(c)
+            ip = plain.detectMarkers(c)[1]
+            io = ours.detect(c)[1]
+            ip = set() if ip is None else set(ip.ravel().tolist())
+            io = set() if io is None else set(io.ravel().tolist())
+            n, found = n + 1, found + len(ip)
+            missed += [[name, k, i] for i in sorted(ip - io)]
+    return {"copies": n, "plain_markers": found, "missed": missed}
 
 
 def bench(n=150, folder=REAL_DIR, rounds=10):
@@ -167,6 +199,12 @@ def table(r):
                      "%.1f" % sum(x["plain_cpu_ms"] for x in rr),
                      "%.1f" % sum(x["ours_cpu_ms"] for x in rr), "%.2fx" % (tp / to)))  # fmt: skip
         lines += _columns(head, rows)
+        cp = r["real"].get("copies")
+        if cp:
+            lines.append("Moved (1-7 px) and rescaled (0.9-1.1) copies: %d frames, the plain detector "
+                         "finds %d markers, ours misses %d %s" % (
+                             cp["copies"], cp["plain_markers"], len(cp["missed"]),
+                             " ".join("%s#%d:id%d" % tuple(m) for m in cp["missed"])))  # fmt: skip
     else:
         lines.append("(no real frames: run from a clone of the repository, or give --real DIR)")
     return lines

@@ -1,26 +1,31 @@
 """Full-frame marker detection: a cheap candidate search on a reduced image, then OpenCV's own
-detector at full resolution in one mosaic of the candidates' regions (host).
+detector at full resolution in a mosaic of the candidates' regions (host).
 
 Where the time goes in cv2.aruco at 1080p: tracing the contours of three thresholded full-size images
-(tens of thousands of contours in a busy room). The candidate pass does that on an image scaled by
-`scale` (0.42 of the pixels at 0.65 on 1080p; smaller frames are reduced less, 720p hardly at all:
-their markers are already few pixels); every quad it finds, decoded or rejected, is cut out of the
-full-resolution frame with a margin, and the tiles are packed into one small mosaic that a full-
-resolution ArucoDetector reads in one call. Ids and corners therefore come from OpenCV at full
-resolution, as the plain detector's do; what can be lost is a marker whose quad the reduced image
-does not show (at 0.5 a robot marker with a 1-2 px white margin, CoordsDetection_test.png id 140,
-merges with the robot behind it). Quads large enough to decode in the reduced image (8 px a cell)
-are taken from it, their corners refined at full resolution. The Locator falls back to the plain
-detector when this one misses a marker it knows is there.
+(tens of thousands of contours in a busy room). The candidate pass does that once, on an image scaled
+by `scale` (0.42 of the pixels at 0.65 on 1080p; smaller frames are reduced less, 720p not at all:
+their markers are already few pixels), blurred by half a reduced pixel first (a Gaussian and a
+bilinear resize: a third of INTER_AREA's time, as anti-aliased). Every quad it finds, decoded or
+rejected, is cut out of the full-resolution frame with a margin, and the tiles are packed into one
+small mosaic that full-resolution ArucoDetectors read: the 13 and 23 px windows first, then the 3 px
+window over the tiles whose candidates the first pass did not explain. Ids and corners therefore
+come from OpenCV at full resolution, as the plain detector's do; what can be lost is a small marker
+whose quad the reduced image does not show (a 25 px robot marker with a 1-2 px white margin merges
+with the robot behind it at some sampling phases: `make bench` counts these on shifted and rescaled
+copies of the real frames). Quads that decode in the reduced image at >= 8 px a cell are taken from
+it, their corners refined at full resolution. The Locator falls back to the plain detector when
+this one misses a marker it knows is there.
 """
+
+import math
 
 import cv2
 import numpy as np
 
 # Candidate pass: image scale and adaptive-threshold windows (px of the reduced image). Measured on
-# the real 2023 frames (`make bench`): at 0.5 a robot marker with a thin white margin is lost, at 0.6
-# another one (its quad breaks at that sampling phase); 0.55 and 0.65 keep every marker; the finest
-# window alone gives every marker's quad, and each further window costs a third more.
+# the real 2023 frames and 36 shifted/rescaled copies of them (`make bench`): 0.65 misses 2 of the
+# plain detector's 146 markers on the copies, 0.6 misses 3, 0.55 7, 0.5 11 (all small robot
+# markers); the finest window alone gives the quads, each further window costs a third more.
 WINDOWS = (3,)
 SCALE = 0.65
 _DIRECT = 0.9  # a candidate scale above this saves too little: read the frame itself
@@ -80,7 +85,7 @@ class Detector:
         if s >= 1.0:
             small = gray
         else:
-            small = cv2.resize(gray, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
+            small = reduce(gray, s)
         corners, ids, rejected = self.coarse.detectMarkers(small)
         ids = [] if ids is None else ids.ravel().tolist()
         quads = [np.asarray(q, np.float32).reshape(4, 2) for q in list(corners) + list(rejected)]
@@ -98,39 +103,49 @@ class Detector:
         quads, qids = self.candidates(gray)
         self.last_candidates = len(quads)
         out_c, out_i = [], []
-        big = [k for k, q in enumerate(quads) if _side(q) * s > _BIG_PX]
+        # Decoded in the reduced image at >= 8 px a cell: corners refined here. A large quad that
+        # did not decode (a plate around a marker, a marker seen obliquely) goes to the mosaic.
+        big = [k for k, q in enumerate(quads) if qids[k] >= 0 and _side(q) * s > _BIG_PX]
         for k in big:
-            if qids[k] >= 0:  # decoded in the reduced image at >= 8 px a cell: corners refined here
-                c = quads[k].reshape(-1, 1, 2).copy()
-                cv2.cornerSubPix(gray, c, (5, 5), (-1, -1), _SUBPIX_STOP)
-                out_c.append(c.reshape(4, 2))
-                out_i.append(qids[k])
-        boxes = _merge(_boxes([q for k, q in enumerate(quads) if k not in big], w, h))
-        if boxes:
+            c = quads[k].reshape(-1, 1, 2).copy()
+            cv2.cornerSubPix(gray, c, (5, 5), (-1, -1), _SUBPIX_STOP)
+            out_c.append(c.reshape(4, 2))
+            out_i.append(qids[k])
+        rest = [q for k, q in enumerate(quads) if k not in big]
+        boxes = _merge(_boxes(rest, w, h))
+        centres = np.array([q.mean(axis=0) for q in rest]).reshape(-1, 2)
+        for fine in self.fine:  # the second pass reads only tiles the first left unexplained
+            if not boxes:
+                break
             mosaic, offsets = _mosaic(gray, boxes)
-            for c, i in self._read(mosaic, w, h):
+            got = []
+            for c, i in self._pass(fine, mosaic, w, h):
                 ctr = c.mean(axis=0)
                 for mx, my, bx, by, bw, bh in offsets:
                     if mx <= ctr[0] < mx + bw and my <= ctr[1] < my + bh:
-                        out_c.append(c - (mx, my) + (bx, by))
-                        out_i.append(int(i))
+                        got.append((c - (mx, my) + (bx, by), int(i)))
                         break
+            out_c += [c for c, _ in got]
+            out_i += [i for _, i in got]
+            boxes = [b for b, done in zip(boxes, _explained(boxes, centres, got)) if not done]
         return self._dedupe(zip(out_c, out_i))
 
     def _read(self, img, w, h):
-        """[(corners (4, 2), id)] of the full-resolution passes over img (a mosaic or the frame of
+        """[(corners (4, 2), id)] of the full-resolution passes over img (the frame of w x h px)."""
+        return [f for fine in self.fine for f in self._pass(fine, img, w, h)]
+
+    @staticmethod
+    def _pass(fine, img, w, h):
+        """[(corners (4, 2), id)] of one full-resolution pass over img (a mosaic or the frame of
         w x h px), with the plain detector's smallest and largest perimeter in pixels."""
-        found = []
-        for det, p in self.fine:
-            p.minMarkerPerimeterRate = 4 * _MIN_SIDE_PX * max(w, h) / 1920.0 / max(img.shape)
-            p.maxMarkerPerimeterRate = 4.0 * max(w, h) / max(img.shape)
-            det.setDetectorParameters(p)
-            corners, ids, _rej = det.detectMarkers(img)
-            found += [
-                (c.reshape(4, 2), int(i))
-                for c, i in zip(corners, [] if ids is None else ids.ravel())
-            ]
-        return found
+        det, p = fine
+        p.minMarkerPerimeterRate = 4 * _MIN_SIDE_PX * max(w, h) / 1920.0 / max(img.shape)
+        p.maxMarkerPerimeterRate = 4.0 * max(w, h) / max(img.shape)
+        det.setDetectorParameters(p)
+        corners, ids, _rej = det.detectMarkers(img)
+        return [
+            (c.reshape(4, 2), int(i)) for c, i in zip(corners, [] if ids is None else ids.ravel())
+        ]
 
     @staticmethod
     def _dedupe(found):
@@ -148,6 +163,15 @@ class Detector:
         if not keep_i:
             return [], None
         return [c.reshape(1, 4, 2) for c in keep_c], np.array(keep_i, np.int32).reshape(-1, 1)
+
+
+def reduce(gray, s):
+    """gray scaled by s < 1: a Gaussian of half a reduced pixel (sigma 0.5 / s full px) against
+    aliasing, then bilinear sampling; a third the time of INTER_AREA at a scale like 0.65."""
+    sigma = 0.5 / s
+    k = 2 * int(math.ceil(2.5 * sigma)) + 1
+    blurred = cv2.GaussianBlur(gray, (k, k), sigma)
+    return cv2.resize(blurred, None, fx=s, fy=s, interpolation=cv2.INTER_LINEAR)
 
 
 def _side(q):
@@ -172,25 +196,38 @@ def _boxes(quads, w, h):
 
 def _merge(boxes):
     """Boxes that mostly overlap merged into their union (one tile for the contours of one marker)."""
-    boxes = [list(b) for b in boxes]
-    changed = True
-    while changed:
-        changed = False
-        out = []
-        for b in boxes:
-            for o in out:
-                iw = min(b[2], o[2]) - max(b[0], o[0])
-                ih = min(b[3], o[3]) - max(b[1], o[1])
-                small = min((b[2] - b[0]) * (b[3] - b[1]), (o[2] - o[0]) * (o[3] - o[1]))
-                if iw > 0 and ih > 0 and iw * ih > 0.5 * small:
-                    o[0], o[1] = min(o[0], b[0]), min(o[1], b[1])
-                    o[2], o[3] = max(o[2], b[2]), max(o[3], b[3])
-                    changed = True
-                    break
-            else:
-                out.append(b)
-        boxes = out
-    return boxes
+    b = np.array(boxes, np.int64).reshape(-1, 4)
+    while len(b) > 1:
+        iw = np.minimum(b[:, None, 2], b[None, :, 2]) - np.maximum(b[:, None, 0], b[None, :, 0])
+        ih = np.minimum(b[:, None, 3], b[None, :, 3]) - np.maximum(b[:, None, 1], b[None, :, 1])
+        area = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+        small = np.minimum(area[:, None], area[None, :])
+        hit = (iw > 0) & (ih > 0) & (iw * ih > 0.5 * small)
+        np.fill_diagonal(hit, False)
+        if not hit.any():
+            break
+        i, j = np.argwhere(hit)[0]
+        b[i, :2] = np.minimum(b[i, :2], b[j, :2])
+        b[i, 2:] = np.maximum(b[i, 2:], b[j, 2:])
+        b = np.delete(b, j, axis=0)
+    return b.tolist()
+
+
+def _explained(boxes, centres, found):
+    """Per box (x0, y0, x1, y1): True if every candidate centre (N, 2) in it lies within a quarter
+    side of a marker found [(corners (4, 2), id)]."""
+    if not found:
+        return [False] * len(boxes)
+    c = np.array([f[0] for f in found], np.float64)  # (M, 4, 2)
+    m = 0.25 * np.ptp(c, axis=1).max(axis=1)[:, None]
+    lo, hi = c.min(axis=1) - m, c.max(axis=1) + m  # (M, 2)
+    on = ((centres[:, None, :] >= lo[None]) & (centres[:, None, :] <= hi[None])).all(-1).any(-1)
+    out = []
+    for x0, y0, x1, y1 in boxes:
+        inside = (centres[:, 0] >= x0) & (centres[:, 0] < x1) & (centres[:, 1] >= y0)
+        inside &= centres[:, 1] < y1
+        out.append(bool(on[inside].all()))
+    return out
 
 
 def _mosaic(gray, boxes):
