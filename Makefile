@@ -36,14 +36,19 @@ $(VENV)/.installed-%: requirements-%.lock
 	$(PY) -m pip install --disable-pip-version-check -q --no-deps -e .
 	touch $@
 
-test: setup      ## portable tests on MicroPython, then all tests on CPython
+# pytest runs test files on JOBS worker processes (pytest-xdist; a file stays on one worker, so its
+# module fixtures run once): `make test JOBS=1` runs them in one process, in order.
+JOBS ?= 2
+PYTEST_JOBS = $(if $(filter 1,$(JOBS)),,-n $(JOBS) --dist loadfile)
+
+test: setup      ## portable tests on MicroPython, then all tests on CPython (JOBS=2 workers)
 	@command -v systemd-analyze >/dev/null || echo "make test: no systemd-analyze (apt-get install systemd): the unit check will be skipped"
 	$(MPY) -X heapsize=64M tests/mpy_run.py
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q $(PYTEST_JOBS) --durations=15
 
 test-fast: setup ## the inner loop: MicroPython side, then pytest without the slow scenario runs
 	$(MPY) -X heapsize=64M tests/mpy_run.py
-	$(PY) -m pytest -q -m "not slow"
+	$(PY) -m pytest -q $(PYTEST_JOBS) -m "not slow"
 
 test-mpy: setup  ## only the MicroPython side
 	$(MPY) -X heapsize=64M tests/mpy_run.py
