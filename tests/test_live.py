@@ -20,7 +20,7 @@ from pi.eventlog import read_log
 from pi.settings import SettingsError
 from pi.supervisor import Supervisor
 from protocol import schema
-from tests.test_supervisor import FakeBoard, _poses, _stream_imu
+from tests.test_supervisor import FakeBoard, _poses, _stream_imu, running_supervisor
 
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 
@@ -73,23 +73,8 @@ def sim_run(tmp_path_factory):
 
 @pytest.fixture
 def live_rig(tmp_path):
-    chassis, lift = FakeBoard(schema.NODE_CHASSIS), FakeBoard(schema.NODE_LIFT_IMU)
-    key_file = tmp_path / "key"
-    key_file.write_bytes(b"0123456789abcdef\n")
-    cfg = {"supervisor": {"chassis_port": chassis.pty.path, "lift_port": lift.pty.path,
-                          "udp_port": 0, "api_port": 0, "log_dir": str(tmp_path / "logs"),
-                          "hmac_key_file": str(key_file), "marker_id": 3, "live": 1,
-                          "live_host": "127.0.0.1", "live_port": 0, "live_hz": 20.0,
-                          "log_format": "both"}}  # fmt: skip
-    sup = Supervisor(cfg)
-    th = threading.Thread(target=sup.run, args=(20.0,), daemon=True)
-    th.start()
-    yield sup, chassis, lift
-    sup.stop()
-    th.join(5)
-    sup.close()
-    chassis.pty.close()
-    lift.pty.close()
+    yield from running_supervisor(tmp_path, live=1, live_host="127.0.0.1", live_port=0,
+                                  live_hz=20.0, log_format="both")  # fmt: skip
 
 
 def test_live_view_serves_the_pose_and_scene_to_a_foxglove_client(live_rig):

@@ -35,14 +35,15 @@ class FakeBoard:
         return [v for m, _s, v in self.got if m == msg_id]
 
 
-@pytest.fixture
-def rig(tmp_path):
+def running_supervisor(tmp_path, **settings):
+    """(supervisor, chassis, lift) of a Supervisor running in a thread on two fake boards, a key
+    file and ephemeral ports, with settings added to [supervisor]; stopped and closed after."""
     chassis, lift = FakeBoard(schema.NODE_CHASSIS), FakeBoard(schema.NODE_LIFT_IMU)
     key_file = tmp_path / "key"
     key_file.write_bytes(KEY + b"\n")
     cfg = {"supervisor": {"chassis_port": chassis.pty.path, "lift_port": lift.pty.path,
                           "udp_port": 0, "api_port": 0, "log_dir": str(tmp_path / "logs"),
-                          "hmac_key_file": str(key_file), "marker_id": 3, "reopen_s": 0.1}}  # fmt: skip
+                          "hmac_key_file": str(key_file), "marker_id": 3, **settings}}  # fmt: skip
     sup = Supervisor(cfg)
     th = threading.Thread(target=sup.run, args=(20.0,), daemon=True)
     th.start()
@@ -52,6 +53,11 @@ def rig(tmp_path):
     sup.close()
     chassis.pty.close()
     lift.pty.close()
+
+
+@pytest.fixture
+def rig(tmp_path):
+    yield from running_supervisor(tmp_path, reopen_s=0.1)
 
 
 def _stream_imu(lift, seconds, t0_us=1000, yaw=0.3, rate=200):
