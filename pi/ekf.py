@@ -524,12 +524,17 @@ class Ekf(Filter):
         if not math.sqrt(max(d2, 0.0)) <= self.s.gate:
             self.rejected += 1
             self.rejected_in_row += 1
+            if self.rejected_in_row == 1:
+                # The bias as it was before the camera disagreed: what the filter learns while
+                # lost (a robot carried across the table, its IMU seeing the carry while the
+                # command says stand) is the carry, not the bias.
+                self._bias_before = self.x[S.BIAS].copy()
             if self.rejected_in_row >= self.s.reinit_after:
                 # The camera has disagreed for a while: it was right and we were lost.
                 self.reinits += 1
                 keep_t, keep_x = self.t, self.x.copy()
                 self._initialize(keep_t, x, y, theta)
-                self.x[S.BIAS] = keep_x[S.BIAS]
+                self.x[S.BIAS] = self._bias_before
                 self.x[S.PSI] = wrap(theta - self._yaw) if self._yaw is not None else keep_x[S.PSI]
                 return True
             return False
