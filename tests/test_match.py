@@ -156,12 +156,10 @@ def test_every_match_runs_without_taking_an_opponent_for_ours(name, tmp_path):
 
     r = run_one(scenario.load(name), "lockstep", str(tmp_path), progress=None)
     assert r["opponents"]["mistaken_for_ours"] == 0
-    # Every event is recovered from. The kidnap's 2 s target is held by the short match above; over
-    # the full match the merged stack needs 3.4 s after the 1 m carry (the re-initialised filter
-    # overshoots by ~90 mm, then settles): an open weakness, see docs/results.md.
-    limit = {"kidnap": 5.0}
+    # Every event is recovered from within 2 s (the kidnap: 0.47 s; it took 3.4 s while the
+    # re-initialised filter kept the bias it had learnt from the carry).
     for e in r.get("events", []):
-        assert e["recovered_s"] is not None and e["recovered_s"] <= limit.get(e["kind"], 2.0), e
+        assert e["recovered_s"] is not None and e["recovered_s"] <= 2.0, e
 
 
 def test_one_table_marker_seen_off_does_not_move_the_camera_two_do():
