@@ -149,19 +149,6 @@ def test_motion_blur_at_900_mm_s_gives_no_flips(tmp_path):
     assert r["camera"]["poses"] > 60 and r["camera"]["flip_rate"] == 0.0, r["camera"]
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("name", [n for n in scenario.names() if n.startswith("match_")])
-def test_every_match_runs_without_taking_an_opponent_for_ours(name, tmp_path):
-    from sim.__main__ import run_one
-
-    r = run_one(scenario.load(name), "lockstep", str(tmp_path), progress=None)
-    assert r["opponents"]["mistaken_for_ours"] == 0
-    # Every event is recovered from within 2 s (the kidnap: 0.47 s; it took 3.4 s while the
-    # re-initialised filter kept the bias it had learnt from the carry).
-    for e in r.get("events", []):
-        assert e["recovered_s"] is not None and e["recovered_s"] <= 2.0, e
-
-
 def test_one_table_marker_seen_off_does_not_move_the_camera_two_do():
     from vision_server import geometry as G
     from vision_server.locator import Result

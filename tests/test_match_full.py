@@ -1,0 +1,19 @@
+"""Every shipped match played whole, 100 s each (lockstep, seeded; slow: its own file so that
+`make test`'s workers can run it beside the rest)."""
+
+import pytest
+
+from sim import scenario
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [n for n in scenario.names() if n.startswith("match_")])
+def test_every_match_runs_without_taking_an_opponent_for_ours(name, tmp_path):
+    from sim.__main__ import run_one
+
+    r = run_one(scenario.load(name), "lockstep", str(tmp_path), progress=None)
+    assert r["opponents"]["mistaken_for_ours"] == 0
+    # Every event is recovered from within 2 s (the kidnap: 0.47 s; it took 3.4 s while the
+    # re-initialised filter kept the bias it had learnt from the carry).
+    for e in r.get("events", []):
+        assert e["recovered_s"] is not None and e["recovered_s"] <= 2.0, e
