@@ -127,6 +127,8 @@ class Ekf(Filter):
         self._yaw_raw = None  # newest IMU yaw as received (rad)
         self._yaw_shift = 0.0  # subtracted from every IMU yaw: the sum of its reference steps (rad)
         self.yaw_resets = 0
+        self._dstep = (0.0, 0.0)  # CUSUM sums of the delay's normalised updates (up, down)
+        self.delay_steps = 0  # delay steps declared (the doubt raised to delay_step_sigma)
 
     # ---- public inputs -----------------------------------------------------------------------
     def imu(self, t, ax, ay, yaw):
@@ -509,6 +511,7 @@ class Ekf(Filter):
             not self.s.delay_learn
             or self.t - self._init_t < DELAY_SETTLE
             or self._standstill(self.t)
+            or self._accel_peak < self.s.delay_excite
         )
         args = (self.r, (x, y, theta), sxy, sth, self.s.cam_time_sigma, d_used,
                 float(self.x[S.DLY]) if frozen else None)  # fmt: skip
@@ -535,11 +538,34 @@ class Ekf(Filter):
             return False
         self.rejected_in_row = 0
         self.accepted += 1
+        d0, p0 = float(self.x[S.DLY]), float(self.P[S.DLY, S.DLY])
         self._fuse(inn, gain)
+        if not frozen:
+            self._delay_step(d0, p0)
         self.x[S.DLY] = min(max(self.x[S.DLY], 0.0), self.s.delay_max)
         self._set_horizon()
         self._check()
         return True
+
+    def _delay_step(self, d0, p0):
+        """Two-sided CUSUM of the delay's normalised updates (delay d0 s, variance p0 s^2 before
+        this pose): a delay that stepped pushes every informative pose the same way; when the sum
+        passes delay_step_h, the delay's doubt is raised to delay_step_sigma so it follows at once."""
+        s = self.s
+        if s.delay_step_h <= 0.0:
+            return
+        var = p0 - float(self.P[S.DLY, S.DLY])  # the update's variance were the delay right
+        if var <= 1e-12:
+            return
+        u = (float(self.x[S.DLY]) - d0) / math.sqrt(var)
+        up, down = self._dstep
+        up = max(0.0, up + u - s.delay_step_k)
+        down = max(0.0, down - u - s.delay_step_k)
+        if up > s.delay_step_h or down > s.delay_step_h:
+            self.P[S.DLY, S.DLY] = max(self.P[S.DLY, S.DLY], s.delay_step_sigma**2)
+            self.delay_steps += 1
+            up = down = 0.0
+        self._dstep = (up, down)
 
     def _check(self):
         """Never let a NaN out: a non-finite state is dropped; the next camera pose re-initialises."""
