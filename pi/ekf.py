@@ -47,6 +47,11 @@ TABLE_CENTRE = (1500.0, 1000.0)  # mm: where a filter that lost its numbers wait
 MAX_STEP = 1.0  # s: a longer predict step is bounded (covariance still grows)
 SINGULAR_NLL = 50.0  # NLL charged for a camera innovation whose covariance is not positive definite
 DELAY_SETTLE = 1.0  # s after a (re-)initialisation before camera poses teach the delay state
+# The delay shows only when the body-frame velocity changes: at a constant twist (a straight line or
+# a circle) a delay error is a position lag, an accelerometer bias or an IMU yaw offset to the
+# filter. It is learnt for this long after the commanded twist changed faster than delay_excite.
+DELAY_EXCITE_S = 0.5  # s
+EXCITE_LEVER = 100.0  # mm: a yaw acceleration (rad/s^2) counts as this many mm/s^2 per rad/s^2
 STEP_SLACK = 1e-9  # s: an EKF step is due when the accumulated time reaches 1/ekf_hz less this
 
 
@@ -127,6 +132,7 @@ class Ekf(Filter):
         self._yaw_raw = None  # newest IMU yaw as received (rad)
         self._yaw_shift = 0.0  # subtracted from every IMU yaw: the sum of its reference steps (rad)
         self.yaw_resets = 0
+        self._cmd_change_t = -1e9  # last time the commanded twist changed fast (delay_excite)
         self._dstep = (0.0, 0.0)  # CUSUM sums of the delay's normalised updates (up, down)
         self.delay_steps = 0  # delay steps declared (the doubt raised to delay_step_sigma)
 
@@ -491,6 +497,8 @@ class Ekf(Filter):
             rate_v = math.hypot(vx - pvx, vy - pvy) / (t - pt)
             rate_w = abs(wz - pwz) / (t - pt)
         self._cmd_prev = (t, vx, vy, wz)
+        if rate_v + EXCITE_LEVER * rate_w >= s.delay_excite:
+            self._cmd_change_t = t
         sv = s.slip_floor + s.slip_frac * math.hypot(vx, vy) + s.cmd_timing * rate_v
         so = s.slip_omega + s.slip_frac * abs(wz) + s.cmd_timing * rate_w
         self._measure(M.commanded_twist, (self.r, vx, vy, wz, sv, so))
@@ -511,7 +519,7 @@ class Ekf(Filter):
             not self.s.delay_learn
             or self.t - self._init_t < DELAY_SETTLE
             or self._standstill(self.t)
-            or self._accel_peak < self.s.delay_excite
+            or self.t - self._cmd_change_t > DELAY_EXCITE_S
         )
         args = (self.r, (x, y, theta), sxy, sth, self.s.cam_time_sigma, d_used,
                 float(self.x[S.DLY]) if frozen else None)  # fmt: skip

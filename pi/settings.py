@@ -29,7 +29,7 @@ FILTER = (
     ("delay_step_h", 0.0, 0.0, 1000.0, "sigma", "CUSUM of the delay's normalised updates that declares a delay step (0: off)"),
     ("delay_step_k", 0.5, 0.0, 10.0, "sigma", "that CUSUM's allowance per pose"),
     ("delay_step_sigma", 0.03, 0.001, 0.5, "s", "1-sigma the delay's doubt grows to when a step is declared"),
-    ("delay_excite", 0.0, 0.0, 100000.0, "mm/s^2", "learn the delay only while the IMU's recent peak acceleration exceeds this"),
+    ("delay_excite", 0.0, 0.0, 100000.0, "mm/s^2", "learn the delay only within 0.5 s of the commanded twist changing this fast"),
     ("delay_max", 0.5, 0.0, 1.0, "s", "largest camera delay learnt; the horizon stays long enough for it"),
     ("cam_sigma_scale", 1.0, 0.1, 100.0, "", "multiplies the camera's own sigmas"),
     ("cam_time_sigma", 0.015, 0.0, 0.5, "s", "1-sigma jitter of the camera delay: x speed, added to the sigma"),
