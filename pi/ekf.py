@@ -51,6 +51,9 @@ DELAY_SETTLE = 1.0  # s after a (re-)initialisation before camera poses teach th
 # a circle) a delay error is a position lag, an accelerometer bias or an IMU yaw offset to the
 # filter. It is learnt for this long after the commanded twist changed faster than delay_excite.
 DELAY_EXCITE_S = 0.5  # s
+# A delay still doubted by more than this fraction of delay_step_sigma (at the start, after a
+# declared step) learns from every moving pose: a rough delay costs more than what bias it absorbs.
+UNGATED = 1.0 / 3.0
 EXCITE_LEVER = 100.0  # mm: a yaw acceleration (rad/s^2) counts as this many mm/s^2 per rad/s^2
 STEP_SLACK = 1e-9  # s: an EKF step is due when the accumulated time reaches 1/ekf_hz less this
 
@@ -519,7 +522,10 @@ class Ekf(Filter):
             not self.s.delay_learn
             or self.t - self._init_t < DELAY_SETTLE
             or self._standstill(self.t)
-            or self.t - self._cmd_change_t > DELAY_EXCITE_S
+            or (
+                self.t - self._cmd_change_t > DELAY_EXCITE_S
+                and self.P[S.DLY, S.DLY] < (self.s.delay_step_sigma * UNGATED) ** 2
+            )
         )
         args = (self.r, (x, y, theta), sxy, sth, self.s.cam_time_sigma, d_used,
                 float(self.x[S.DLY]) if frozen else None)  # fmt: skip
