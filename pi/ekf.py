@@ -517,13 +517,16 @@ class Ekf(Filter):
     def _camera_update(self, z):
         x, y, theta, sxy, sth, d_used = z
         # Just (re-)initialised, position and velocity still settling, would be taken for a delay
-        # error; standing still, there is nothing to learn from: the delay waits (frozen).
+        # error; standing still, there is nothing to learn from; at a constant twist a delay error
+        # is a position lag, a bias or a yaw offset (learnt only near twist changes, unless still
+        # doubted): the delay waits (frozen).
         frozen = (
             not self.s.delay_learn
             or self.t - self._init_t < DELAY_SETTLE
             or self._standstill(self.t)
             or (
-                self.t - self._cmd_change_t > DELAY_EXCITE_S
+                self.s.delay_excite > 0.0
+                and self.t - self._cmd_change_t > DELAY_EXCITE_S
                 and self.P[S.DLY, S.DLY] < (self.s.delay_step_sigma * UNGATED) ** 2
             )
         )

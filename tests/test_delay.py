@@ -1,11 +1,13 @@
 """Camera timing as a phone delivers it (issue 14): the frame clock, the delay learnt online,
 starting while moving. Pure pieces on synthetic data; the rest on seeded lockstep scenarios."""
 
+import math
 import os
 
 import numpy as np
 import pytest
 
+from pi import models
 from pi.ekf import Ekf
 from pi.eventlog import read_log
 from pi.runner import run
@@ -81,6 +83,24 @@ def test_standing_still_never_moves_the_learnt_delay():
     assert max(abs(v - 0.15) for v in seen) < 1e-4  # no information, no change
 
 
+def test_a_constant_twist_teaches_nothing_about_the_delay():
+    # On a circle a delay error is an accelerometer bias or a yaw offset to the filter: a delay
+    # already known (sigma 5 ms) is learnt at the twist's change, then held (it moves only through
+    # its correlation with the pose); learning from every pose (delay_excite 0) it wanders.
+    segs = [Segment(t=1.0), Segment(300, 100, math.radians(60), 1.0),
+            Segment(300, 100, math.radians(60), 5.0)]  # fmt: skip
+    d = generate(segs, seed=4, cam_delay=0.2)
+    s = {"cam_delay": 0.2, "delay_learn": 1, "delay_sigma": 0.005}
+    wander = {}
+    for excite in (200.0, 0.0):
+        f = Ekf(filter_settings(dict(s, delay_excite=excite)))
+        seen = []
+        run(f, events(d), on_output=lambda t, pose: seen.append((t, f.delay()[0])))
+        circle = [v for t, v in seen if t > 3.0]  # 1 s into the constant twist, to the end
+        wander[excite] = max(circle) - min(circle)
+    assert wander[200.0] < 0.001 and wander[200.0] < 0.5 * wander[0.0], wander
+
+
 def test_delay_learning_off_keeps_cam_delay():
     d = generate([Segment(t=0.5), Segment(400, 0, 0, 2.0), Segment(t=1.0)], seed=2, cam_delay=0.2)
     f = Ekf(filter_settings({"cam_delay": 0.15, "delay_learn": 0}))
@@ -113,10 +133,11 @@ def _learnt_vs_truth(log, eff, t):
     return d[i, 1], float(np.median(eff[m, 1]))
 
 
-def test_a_phone_230ms_45ms_jitter_delay_80ms_short_is_learnt(tmp_path):
+@pytest.mark.parametrize("cam_delay", [0.13, 0.29])  # the truth is ~0.21: 80 ms short or long
+def test_a_phone_230ms_45ms_jitter_delay_80ms_off_is_learnt(tmp_path, cam_delay):
     # The frame clock puts the jitter into the age: cam_delay's truth is the envelope, ~210 ms
     # (235 ms glass-to-glass + network, less the lateness above the clock's lower envelope).
-    _sc, log, est, err, moving, eff, camera = _lockstep("phone_230", tmp_path, cam_delay=0.13)
+    _sc, log, est, err, moving, eff, camera = _lockstep("phone_230", tmp_path, cam_delay=cam_delay)
     assert camera.clock is not None and camera.clock.status()["jitter_ms"] > 25.0
     truth = float(np.median(eff[:, 1]))
     assert 0.19 < truth < 0.23
@@ -124,16 +145,28 @@ def test_a_phone_230ms_45ms_jitter_delay_80ms_short_is_learnt(tmp_path):
         learnt, true = _learnt_vs_truth(log, eff, t)
         assert abs(learnt - true) <= 0.010, (t, learnt, true)
     rmse = float(np.sqrt(np.mean(err[moving] ** 2)))
-    # Issue 14 asks 6 mm; this filter reaches ~7 (22 before it): see docs/notes-i14.md.
-    assert rmse <= 8.0, rmse
+    assert rmse <= 6.0, rmse  # issue 14 (22 mm before the delay was learnt; 4.8 with it known)
+    assert _replayed(log).delay_steps == 0  # the delay never stepped: no step declared
 
 
-def test_a_delay_80ms_long_that_steps_by_40ms_is_followed_within_10s(tmp_path):
-    sc, log, est, err, moving, eff, _camera = _lockstep("phone_230_step", tmp_path, cam_delay=0.29)
+def _replayed(log):
+    """The supervisor's filter, replayed on its log (pi.replay reproduces it exactly)."""
+    f = models.make(log.model or "ekf", log.settings)
+    run(f, log.inputs)
+    return f
+
+
+@pytest.mark.parametrize("cam_delay", [0.29, 0.17])  # 40 ms long, 80 ms short of the first 250
+def test_a_delay_that_steps_by_40ms_is_followed_within_10s(tmp_path, cam_delay):
+    # No frame clock here: the stamps carry the phone's whole 45 ms jitter, and R must say so.
+    sc, log, est, err, moving, eff, _camera = _lockstep(
+        "phone_230_step", tmp_path, cam_delay=cam_delay, cam_time_sigma=0.045
+    )
     t_step = sc["camera"]["latency_steps"][0][0]
     for t in (t_step + 8.0, t_step + 9.0):
         learnt, true = _learnt_vs_truth(log, eff, t)
         assert abs(learnt - true) <= 0.010, (t, learnt, true)
+    assert _replayed(log).delay_steps >= 1  # the step was declared, not walked to
 
 
 def test_the_first_fix_while_driving_at_400mm_s_converges_in_half_a_second(tmp_path):
