@@ -35,7 +35,6 @@ from pi import state as S
 from pi.ekf_model import wrap
 from pi.horizon import Accumulator, Buffers
 from pi.output import PX, PY, OutputPredictor
-from vision_server.frameclock import FrameClock  # pure: fits a steady clock to stamps
 
 __all__ = ("Ekf", "Filter", "wrap", "yaw_from_quaternion")
 _TWO_PI = 2.0 * math.pi
@@ -56,7 +55,6 @@ DELAY_EXCITE_S = 0.5  # s
 # declared step) learns from every moving pose: a rough delay costs more than what bias it absorbs.
 UNGATED = 1.0 / 3.0
 EXCITE_LEVER = 100.0  # mm: a yaw acceleration (rad/s^2) counts as this many mm/s^2 per rad/s^2
-STAMP_WINDOW = 150  # poses (5 s at 30 Hz) in the fit of the stamps' clock (time_sigma)
 STEP_SLACK = 1e-9  # s: an EKF step is due when the accumulated time reaches 1/ekf_hz less this
 
 
@@ -138,9 +136,6 @@ class Ekf(Filter):
         self._yaw_shift = 0.0  # subtracted from every IMU yaw: the sum of its reference steps (rad)
         self.yaw_resets = 0
         self._cmd_change_t = -1e9  # last time the commanded twist changed fast (delay_excite)
-        # The poses' capture stamps (arrival - age) against a steady clock: their spread is the
-        # timing noise the camera's R must carry (cam_time_sigma is its floor).
-        self._stamp_clock = FrameClock(window=STAMP_WINDOW)
         self._dstep = (0.0, 0.0)  # CUSUM sums of the delay's normalised updates (up, down)
         self.delay_steps = 0  # delay steps declared (the doubt raised to delay_step_sigma)
 
@@ -198,7 +193,6 @@ class Ekf(Filter):
             self.bad_input += 1
             return False
         s = self.s
-        self._stamp_clock.arrive(t_arrival - age)
         d = self.delay()[0]  # stamped with the delay learnt so far; its state corrects the rest
         t_c = t_arrival - age - d
         z = (x, y, theta, max(sigma_xy * s.cam_sigma_scale, s.cam_sigma_min),
@@ -230,11 +224,6 @@ class Ekf(Filter):
         if self.initialized:
             return float(self.x[S.DLY]), math.sqrt(max(0.0, float(self.P[S.DLY, S.DLY])))
         return self._dly[0], math.sqrt(self._dly[1])
-
-    def time_sigma(self):
-        """1-sigma timing noise of a camera pose (s): cam_time_sigma, or the spread the poses'
-        stamps show around a steady clock when larger (a phone's jitter without the frame clock)."""
-        return max(self.s.cam_time_sigma, self._stamp_clock.jitter)
 
     def _set_horizon(self):
         """Horizon (s) = the delay in use (at most delay_max) + horizon_margin: poses are stamped
@@ -541,7 +530,7 @@ class Ekf(Filter):
                 and self.P[S.DLY, S.DLY] < (self.s.delay_step_sigma * UNGATED) ** 2
             )
         )
-        args = (self.r, (x, y, theta), sxy, sth, self.time_sigma(), d_used,
+        args = (self.r, (x, y, theta), sxy, sth, self.s.cam_time_sigma, d_used,
                 float(self.x[S.DLY]) if frozen else None)  # fmt: skip
         inn, Sm, gain = self._innovation(M.camera_pose, args)
         try:
