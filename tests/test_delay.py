@@ -95,7 +95,7 @@ def test_a_constant_twist_teaches_nothing_about_the_delay():
     for excite in (200.0, 0.0):
         f = Ekf(filter_settings(dict(s, delay_excite=excite)))
         seen = []
-        run(f, events(d), on_output=lambda t, pose: seen.append((t, f.delay()[0])))
+        run(f, events(d), on_output=lambda t, pose, f=f, seen=seen: seen.append((t, f.delay()[0])))
         circle = [v for t, v in seen if t > 3.0]  # 1 s into the constant twist, to the end
         wander[excite] = max(circle) - min(circle)
     assert wander[200.0] < 0.001 and wander[200.0] < 0.5 * wander[0.0], wander
