@@ -1,0 +1,119 @@
+"""Camera delay learnt online: the figures of docs/notes-i14.md, from lockstep runs (host).
+
+    python -m tools.delay_study [--out out/delay_study] [--scenarios a,b] [--filter JSON]
+
+Each scenario runs once in lockstep (seeded; the run is kept in --out and reused), then the
+supervisor's log is replayed through the EKF with delay_learn 0 and 1 (the replay is the live
+filter bit for bit on open-loop scenarios; the motion_* ones steer on the estimate, so their
+replay is an approximation of a live run with learning on). --filter: [filter] settings for
+both replays, e.g. '{"delay_walk": 0.004, "delay_step_h": 0, "delay_excite": 0}' (the old learner).
+Prints the ekf pos RMSE per shipped scenario off/on, and for tests/data/scenarios/phone_230*.json
+the moving RMSE with cam_delay 80 ms off each way, the learnt delay's error 10 s in and how soon
+after the 40 ms step the learnt delay stays within 10 ms.
+"""
+
+import argparse
+import json
+import os
+import pickle
+
+import numpy as np
+
+from pi import models
+from pi.eventlog import read_log
+from pi.runner import run
+from sim import lockstep, scenario
+from sim.metrics import estimator_metrics
+
+DATA = os.path.join(os.path.dirname(__file__), "..", "tests", "data", "scenarios")
+
+
+def record(name, out):
+    """(scenario, truth, log path, camera delay rows (t_delivery, arrival - age - capture))."""
+    d = os.path.join(out, name)
+    pk = os.path.join(d, "run.pkl")
+    if os.path.exists(pk):
+        with open(pk, "rb") as f:
+            return pickle.load(f)
+    path = os.path.join(DATA, name + ".json")
+    sc = scenario.load(path if os.path.exists(path) else name)
+    truth, log_path, camera, _w, _t = lockstep.run(sc, d, progress=None)
+    eff = np.array([(r[7], r[7] - r[8] - r[0]) for r in camera.log if r[7] is not None])
+    rec = (sc, truth, log_path, eff)
+    with open(pk, "wb") as f:
+        pickle.dump(rec, f)
+    return rec
+
+
+def replay(log_path, over):
+    """EKF estimates (t, x, y, theta) and (t, learnt delay s) on the log with these settings."""
+    log = read_log(log_path)
+    f = models.make("ekf", dict(log.settings, **over))
+    dl = []
+    est = run(f, log.inputs, on_output=lambda t, pose: dl.append((t, f.delay()[0])))
+    return np.asarray(est).reshape(-1, 4), np.array(dl)
+
+
+def moving_rmse(truth, est):
+    """Position RMSE (mm) while the robot moves faster than 50 mm/s."""
+    t = truth[:, 0]
+    speed = np.hypot(np.gradient(truth[:, 1], t), np.gradient(truth[:, 2], t))
+    err = np.hypot(est[:, 1] - np.interp(est[:, 0], t, truth[:, 1]),
+                   est[:, 2] - np.interp(est[:, 0], t, truth[:, 2]))  # fmt: skip
+    return float(np.sqrt(np.mean(err[np.interp(est[:, 0], t, speed) > 50.0] ** 2)))
+
+
+def learnt_error(eff, dl, t):
+    """Learnt delay at t less the true one (median of the 4 s of poses before t), s."""
+    i = min(np.searchsorted(dl[:, 0], t), len(dl) - 1)
+    m = (eff[:, 0] > t - 4.0) & (eff[:, 0] <= t)
+    return dl[i, 1] - float(np.median(eff[m, 1]))
+
+
+def phone(out, over):
+    sc, truth, log_path, eff = record("phone_230", out)
+    true = float(np.median(eff[:, 1]))
+    print("phone_230 (truth %.0f ms): moving RMSE, |learnt - true| at 11-13 s" % (true * 1e3))
+    for cd in (true - 0.08, true + 0.08, true):
+        est, dl = replay(log_path, dict(over, delay_learn=1, cam_delay=cd))
+        e = max(abs(learnt_error(eff, dl, t)) for t in (11.0, 12.0, 13.0))
+        print("  cam_delay %.3f: %.2f mm, %.1f ms" % (cd, moving_rmse(truth, est), e * 1e3))
+    est, _dl = replay(log_path, dict(over, delay_learn=0, cam_delay=true))
+    print("  delay known, not learnt: %.2f mm" % moving_rmse(truth, est))
+    sc, truth, log_path, eff = record("phone_230_step", out)
+    t_step = sc["camera"]["latency_steps"][0][0]
+    print("phone_230_step: s after the step from which |learnt - true| <= 10 ms; RMSE")
+    for ts in (0.015, 0.045):
+        for cd in (0.29, 0.17):
+            o = dict(over, delay_learn=1, cam_delay=cd, cam_time_sigma=ts)
+            est, dl = replay(log_path, o)
+            errs = [learnt_error(eff, dl, t) for t in np.arange(t_step + 1.0, t_step + 10.01, 0.5)]
+            ok = [1.0 + 0.5 * i for i in range(len(errs)) if max(map(abs, errs[i:])) <= 0.010]
+            print("  cam_time_sigma %.3f cam_delay %.2f: %s, %.1f mm" % (
+                ts, cd, "+%.1f s" % ok[0] if ok else "not in 10 s", moving_rmse(truth, est)))  # fmt: skip
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m tools.delay_study", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap.add_argument(
+        "--out", default=os.path.join("out", "delay_study"), help="(default: %(default)s)"
+    )
+    ap.add_argument("--scenarios", help="comma-separated shipped names (default: all)")
+    ap.add_argument("--filter", default="{}", help="[filter] settings as JSON (default: none)")
+    args = ap.parse_args(argv)
+    over = json.loads(args.filter)
+    phone(args.out, over)
+    names = args.scenarios.split(",") if args.scenarios else scenario.names()
+    print("%-18s %9s %9s" % ("ekf pos RMSE mm", "learn 0", "learn 1"))
+    for n in names:
+        sc, truth, log_path, _eff = record(n, args.out)
+        r = []
+        for learn in (0, 1):
+            est, _dl = replay(log_path, dict(over, delay_learn=learn))
+            r.append(estimator_metrics(est[est[:, 0] >= 0], truth, sc)["pos_rmse_mm"])
+        print("%-18s %9.2f %9.2f  %+5.1f %%" % (n, r[0], r[1], 100.0 * (r[1] / r[0] - 1.0)))
+
+
+if __name__ == "__main__":
+    main()
