@@ -47,6 +47,14 @@ TABLE_CENTRE = (1500.0, 1000.0)  # mm: where a filter that lost its numbers wait
 MAX_STEP = 1.0  # s: a longer predict step is bounded (covariance still grows)
 SINGULAR_NLL = 50.0  # NLL charged for a camera innovation whose covariance is not positive definite
 DELAY_SETTLE = 1.0  # s after a (re-)initialisation before camera poses teach the delay state
+# The delay shows only when the body-frame velocity changes: at a constant twist (a straight line or
+# a circle) a delay error is a position lag, an accelerometer bias or an IMU yaw offset to the
+# filter. It is learnt for this long after the commanded twist changed faster than delay_excite.
+DELAY_EXCITE_S = 0.5  # s
+# A delay still doubted by more than this fraction of delay_step_sigma (at the start, after a
+# declared step) learns from every moving pose: a rough delay costs more than what bias it absorbs.
+UNGATED = 1.0 / 3.0
+EXCITE_LEVER = 100.0  # mm: a yaw acceleration (rad/s^2) counts as this many mm/s^2 per rad/s^2
 STEP_SLACK = 1e-9  # s: an EKF step is due when the accumulated time reaches 1/ekf_hz less this
 
 
@@ -127,6 +135,9 @@ class Ekf(Filter):
         self._yaw_raw = None  # newest IMU yaw as received (rad)
         self._yaw_shift = 0.0  # subtracted from every IMU yaw: the sum of its reference steps (rad)
         self.yaw_resets = 0
+        self._cmd_change_t = -1e9  # last time the commanded twist changed fast (delay_excite)
+        self._dstep = (0.0, 0.0)  # CUSUM sums of the delay's normalised updates (up, down)
+        self.delay_steps = 0  # delay steps declared (the doubt raised to delay_step_sigma)
 
     # ---- public inputs -----------------------------------------------------------------------
     def imu(self, t, ax, ay, yaw):
@@ -489,6 +500,8 @@ class Ekf(Filter):
             rate_v = math.hypot(vx - pvx, vy - pvy) / (t - pt)
             rate_w = abs(wz - pwz) / (t - pt)
         self._cmd_prev = (t, vx, vy, wz)
+        if rate_v + EXCITE_LEVER * rate_w >= s.delay_excite:
+            self._cmd_change_t = t
         sv = s.slip_floor + s.slip_frac * math.hypot(vx, vy) + s.cmd_timing * rate_v
         so = s.slip_omega + s.slip_frac * abs(wz) + s.cmd_timing * rate_w
         self._measure(M.commanded_twist, (self.r, vx, vy, wz, sv, so))
@@ -504,11 +517,18 @@ class Ekf(Filter):
     def _camera_update(self, z):
         x, y, theta, sxy, sth, d_used = z
         # Just (re-)initialised, position and velocity still settling, would be taken for a delay
-        # error; standing still, there is nothing to learn from: the delay waits (frozen).
+        # error; standing still, there is nothing to learn from; at a constant twist a delay error
+        # is a position lag, a bias or a yaw offset (learnt only near twist changes, unless still
+        # doubted): the delay waits (frozen).
         frozen = (
             not self.s.delay_learn
             or self.t - self._init_t < DELAY_SETTLE
             or self._standstill(self.t)
+            or (
+                self.s.delay_excite > 0.0
+                and self.t - self._cmd_change_t > DELAY_EXCITE_S
+                and self.P[S.DLY, S.DLY] < (self.s.delay_step_sigma * UNGATED) ** 2
+            )
         )
         args = (self.r, (x, y, theta), sxy, sth, self.s.cam_time_sigma, d_used,
                 float(self.x[S.DLY]) if frozen else None)  # fmt: skip
@@ -540,11 +560,34 @@ class Ekf(Filter):
             return False
         self.rejected_in_row = 0
         self.accepted += 1
+        d0, p0 = float(self.x[S.DLY]), float(self.P[S.DLY, S.DLY])
         self._fuse(inn, gain)
+        if not frozen:
+            self._delay_step(d0, p0)
         self.x[S.DLY] = min(max(self.x[S.DLY], 0.0), self.s.delay_max)
         self._set_horizon()
         self._check()
         return True
+
+    def _delay_step(self, d0, p0):
+        """Two-sided CUSUM of the delay's normalised updates (delay d0 s, variance p0 s^2 before
+        this pose): a delay that stepped pushes every informative pose the same way; when the sum
+        passes delay_step_h, the delay's doubt is raised to delay_step_sigma so it follows at once."""
+        s = self.s
+        if s.delay_step_h <= 0.0:
+            return
+        var = p0 - float(self.P[S.DLY, S.DLY])  # the update's variance were the delay right
+        if var <= 1e-12:
+            return
+        u = (float(self.x[S.DLY]) - d0) / math.sqrt(var)
+        up, down = self._dstep
+        up = max(0.0, up + u - s.delay_step_k)
+        down = max(0.0, down - u - s.delay_step_k)
+        if up > s.delay_step_h or down > s.delay_step_h:
+            self.P[S.DLY, S.DLY] = max(self.P[S.DLY, S.DLY], s.delay_step_sigma**2)
+            self.delay_steps += 1
+            up = down = 0.0
+        self._dstep = (up, down)
 
     def _check(self):
         """Never let a NaN out: a non-finite state is dropped; the next camera pose re-initialises."""
