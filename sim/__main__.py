@@ -388,6 +388,7 @@ def demo_conditions(result, sc, delay_s, load):
     imu_hz, cam_hz, age_ms = report.input_rates(result["log"], t0, t0 + result["duration_s"])
     measured = {"imu_hz": imu_hz, "camera_hz": cam_hz, "age_ms": age_ms,
                 "latency_ms": result["camera"].get("latency_ms"),
+                "delay_ms": result["camera"].get("delay_ms"),
                 "load_before": load.before, "load_max": load.peak}  # fmt: skip
     expected = {"imu_hz": float(sc["imu"]["rate_hz"]),
                 "camera_hz": min(realtime.FPS_MAX, float(sc["camera"]["fps"])),

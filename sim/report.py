@@ -79,8 +79,9 @@ def input_rates(log_path, t0, t1):
 
 
 def conditions(measured, expected):
-    """[(ok, text)]: was a realtime run what it should be? measured: imu_hz, camera_hz, latency_ms,
-    age_ms, load_before, load_max (1-min load per core); expected: imu_hz, camera_hz, cam_delay_ms."""
+    """[(ok, text)]: was a realtime run what it should be? measured: imu_hz, camera_hz, delay_ms
+    (or latency_ms and age_ms), load_before, load_max (1-min load per core); expected: imu_hz,
+    camera_hz, cam_delay_ms."""
     out = []
     for key, what in (("imu_hz", "IMU samples"), ("camera_hz", "camera poses")):
         got, want = measured.get(key), expected[key]
@@ -88,18 +89,22 @@ def conditions(measured, expected):
         out.append((ok, "%s reached the supervisor at %s/s of %.0f/s%s" % (
             what, "-" if got is None else "%.1f" % got, want,
             "" if ok else " (below %d %%): processes fell behind" % (100 * MIN_RATE_FRACTION))))  # fmt: skip
-    lat, age = measured.get("latency_ms"), measured.get("age_ms")
-    if lat is None or age is None:
+    lat, age, delay = measured.get("latency_ms"), measured.get("age_ms"), measured.get("delay_ms")
+    if delay is None and lat is not None and age is not None:
+        delay = lat - age  # capture to arrival, minus the part the datagram carries itself
+    if delay is None:
         out.append((False, "camera delay: not measured (no camera pose matched a frame)"))
     else:
-        delay = lat - age  # capture to arrival, minus the part the datagram carries itself
+        # delay_ms, when given, is the median over matched poses of arrival - age - capture: the
+        # mean latency is pulled up by poses of a standing robot matched to an older, same frame.
         err = delay - expected["cam_delay_ms"]
         ok = abs(err) <= MAX_DELAY_ERROR_MS
-        out.append((ok, "camera delay %.0f ms (latency %.0f ms - age %.0f ms) vs the filter's "
-                        "cam_delay %.0f ms: %+.0f ms%s" % (
-                            delay, lat, age, expected["cam_delay_ms"], err,
-                            "" if ok else " (beyond +-%.0f ms): the filter fuses poses at the "
-                            "wrong time" % MAX_DELAY_ERROR_MS)))  # fmt: skip
+        how = ("median of arrival - age - capture" if measured.get("delay_ms") is not None
+               else "latency %.0f ms - age %.0f ms" % (lat, age))  # fmt: skip
+        out.append((ok, "camera delay %.0f ms (%s) vs the filter's cam_delay %.0f ms: %+.0f ms%s" % (
+            delay, how, expected["cam_delay_ms"], err,
+            "" if ok else " (beyond +-%.0f ms): the filter fuses poses at the "
+            "wrong time" % MAX_DELAY_ERROR_MS)))  # fmt: skip
     for key, limit, when in (("load_before", MAX_LOAD_BEFORE, "before the run"),
                              ("load_max", MAX_LOAD_PER_CORE, "during the run")):  # fmt: skip
         v = measured.get(key)

@@ -183,6 +183,11 @@ def test_demo_conditions_say_when_a_run_is_not_representative(two_logs):
     failed = [t for ok, t in report.conditions(bad, expected) if not ok]
     assert len(failed) == 4 and any("wrong time" in t for t in failed)
     assert any("busy with other work" in t for t in failed)
+    # The per-pose median delay, when measured, decides (a quiet run whose mean latency a standing
+    # robot pulled up: 240 ms mean latency, 14 ms mean age, 162 ms median delay).
+    quiet = dict(good, latency_ms=240.0, age_ms=14.0, delay_ms=162.0)
+    assert all(ok for ok, _t in report.conditions(quiet, expected))
+    assert not all(ok for ok, _t in report.conditions(dict(quiet, delay_ms=230.0), expected))
     # Rates from a real log: lockstep runs deliver every IMU sample and camera pose.
     from pi.eventlog import read_log
 
