@@ -123,6 +123,7 @@ class Ekf(Filter):
         self._k_ekf = 0  # IMU samples consumed by the EKF
         self.rejected = 0
         self.rejected_in_row = 0
+        self._bias_before = np.zeros(2)  # accelerometer bias when this run of rejections began
         self.accepted = 0
         self.nll = 0.0  # negative log-likelihood of the fused camera innovations (pi.tune)
         self.nll_count = 0

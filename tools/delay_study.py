@@ -1,4 +1,4 @@
-"""Camera delay learnt online: the figures of docs/notes-i14.md, from lockstep runs (host).
+"""Camera delay learnt online: the figures of docs/results.md#camera-timing, from lockstep runs (host).
 
     python -m tools.delay_study [--out out/delay_study] [--scenarios a,b] [--filter JSON]
 
