@@ -14,7 +14,7 @@ import pytest
 from vision_server import height as H
 from vision_server.__main__ import _detections
 from vision_server.__main__ import main as cli
-from vision_server.detect import Detector
+from vision_server.detect import Detector, uniform
 from vision_server.field import Field, FieldError, TableMarker
 from vision_server.lens import Calibration
 from vision_server.locator import Locator
@@ -159,6 +159,42 @@ def test_fast_detector_reads_a_marker_whose_plate_is_the_only_large_quad():
     assert 20 in plain.ravel()
     ours = Detector(d).detect(moved)[1]
     assert set(plain.ravel()) <= set(ours.ravel())
+
+
+def _small_marker(d, mid, side, angle, rng):
+    """A frame (160 x 160, uint8) with marker mid of side px on a white plate, rotated by angle
+    rad, blurred and noisy like a far camera's; its outer corners (4, 2) in OpenCV's order."""
+    big = 20 * (d.markerSize + 2)
+    img = np.full((big * 3, big * 3), 215, np.uint8)
+    img[big : 2 * big, big : 2 * big] = cv2.aruco.generateImageMarker(d, mid, big, borderBits=1)
+    img = 40 + (img.astype(np.float64) * 0.8)  # black 40, white 212: a real print under lights
+    c, sn = math.cos(angle) * side / big, math.sin(angle) * side / big
+    m = np.array([[c, -sn, 0.0], [sn, c, 0.0]])
+    m[:, 2] = np.array([80.0, 80.0]) - m[:, :2] @ np.array([1.5 * big, 1.5 * big])
+    out = cv2.warpAffine(img, m, (160, 160), flags=cv2.INTER_AREA, borderValue=172)
+    out = cv2.GaussianBlur(out, (0, 0), 0.8) + rng.normal(0, 3, out.shape)
+    sq = np.array([[big, big], [2 * big, big], [2 * big, 2 * big], [big, 2 * big]], np.float64)
+    return np.clip(out, 0, 255).astype(np.uint8), sq @ m[:, :2].T + m[:, 2]
+
+
+def test_plain_blob_rule_never_takes_a_marker_for_a_blob():
+    # The fast detector drops candidate quads that are one grey inside (chessboard squares) before
+    # the full-resolution passes. A marker must never be one: every id of the dictionary, small
+    # (15-24 px, ~2.5-4 px a bit), turned, blurred, noisy, its quad off by up to 1.5 px a corner.
+    rng = np.random.default_rng(3)
+    for name in ("DICT_4X4_250", "DICT_6X6_250"):
+        d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
+        for mid in range(250):
+            img, quad = _small_marker(d, mid, rng.uniform(15, 24), rng.uniform(0, 2 * math.pi), rng)
+            quads = (quad + rng.uniform(-1.5, 1.5, (4, 2)))[None]
+            assert not uniform(img, quads, d.markerSize)[0], (name, mid)
+    # ...and it does take a dark square on light, and a light square on dark, for blobs.
+    for fg, bg in ((40, 200), (200, 60)):
+        img = np.full((160, 160), bg, np.uint8)
+        img[60:82, 60:82] = fg
+        img = np.clip(img + rng.normal(0, 3, img.shape), 0, 255).astype(np.uint8)
+        sq = np.array([[[60, 60], [81, 60], [81, 81], [60, 81]]], np.float64)
+        assert uniform(img, sq + rng.uniform(-1, 1, (1, 4, 2)), 4)[0]
 
 
 def test_dictionary_override_and_ids_outside_the_dictionary(tmp_path, capsys):

@@ -67,7 +67,8 @@ class Detector:
             (cv2.aruco.ArucoDetector(dictionary, p), p)
             for p in (refine_parameters(subpix, (13, 23)), refine_parameters(subpix, (3,)))
         ]
-        self.last_candidates = 0
+        self.last_candidates = 0  # quads the last reduced pass found
+        self.last_plain = 0  # of which plain blobs, not read again
 
     def scale_for(self, w, h):
         """Candidate pass scale for w x h frames: `scale` at 1920 px wide, never a reduced image
@@ -102,18 +103,22 @@ class Detector:
             return self._dedupe(self._read(gray, w, h))
         quads, qids = self.candidates(gray)
         self.last_candidates = len(quads)
-        out_c, out_i = [], []
+        qids = np.array(qids, np.int64)
         # Decoded in the reduced image at >= 8 px a cell: corners refined here. A large quad that
-        # did not decode (a plate around a marker, a marker seen obliquely) goes to the mosaic.
-        big = [k for k, q in enumerate(quads) if qids[k] >= 0 and _side(q) * s > _BIG_PX]
-        for k in big:
+        # did not decode (a plate around a marker, a marker seen obliquely) goes to the mosaic, and
+        # so does every other quad but the plain blobs (a chessboard's squares: no marker).
+        big = (qids >= 0) & (np.ptp(quads, axis=1).max(axis=1) * s > _BIG_PX)
+        plain = (qids < 0) & uniform(gray, quads, self.dictionary.markerSize)
+        self.last_plain = int(plain.sum())
+        out_c, out_i = [], []
+        for k in np.flatnonzero(big):
             c = quads[k].reshape(-1, 1, 2).copy()
             cv2.cornerSubPix(gray, c, (5, 5), (-1, -1), _SUBPIX_STOP)
             out_c.append(c.reshape(4, 2))
-            out_i.append(qids[k])
-        rest = [q for k, q in enumerate(quads) if k not in big]
+            out_i.append(int(qids[k]))
+        rest = quads[~big & ~plain]
         boxes = _merge(_boxes(rest, w, h))
-        centres = np.array([q.mean(axis=0) for q in rest]).reshape(-1, 2)
+        centres = rest.mean(axis=1)
         for fine in self.fine:  # the second pass reads only tiles the first left unexplained
             if not boxes:
                 break
@@ -174,24 +179,54 @@ def reduce(gray, s):
     return cv2.resize(blurred, None, fx=s, fy=s, interpolation=cv2.INTER_LINEAR)
 
 
+def uniform(gray, quads, bits):
+    """Per quad (N, 4, 2 full-frame px): True if it is a plain blob at full resolution (a
+    chessboard square, a shadow, a light patch): its inner bits region all one grey, standing out
+    from its surroundings (no sample a third of the way to their grey). Every marker of every ArUco dictionary has white and black bits
+    (DICT_4X4_250: at least 2 of 16 white), so a marker's own quad never is one."""
+    q = np.asarray(quads, np.float64).reshape(-1, 4, 2)
+    if not len(q):
+        return np.zeros(0, bool)
+    cell = 1.0 / (bits + 2)
+    g = np.linspace(cell * 1.2, 1 - cell * 1.2, 2 * bits)  # the inner bits, 2 x 2 samples a cell
+    ui, vi = [a.ravel() for a in np.meshgrid(g, g)]
+    r = np.linspace(0.1, 0.9, 4)  # a ring of samples 0.7 cells outside the quad
+    o, e = np.full(4, -0.7 * cell), np.full(4, 1 + 0.7 * cell)
+    inner = _sample(gray, q, ui, vi)
+    outer = _sample(gray, q, np.concatenate([r, e, r, o]), np.concatenate([o, r, e, r]))
+    mid = np.median(inner, axis=1)
+    contrast = np.median(outer, axis=1) - mid  # > 0: a dark blob, < 0: a light one
+    toward = np.where(contrast > 0, inner.max(axis=1) - mid, mid - inner.min(axis=1))
+    return (np.abs(contrast) > 20) & (toward < np.abs(contrast) / 3)
+
+
+def _sample(gray, q, u, v):
+    """Grey levels (N, M) at bilinear quad coordinates (u, v) in [0, 1] of each quad (N, 4, 2),
+    corners in OpenCV's order (u along corner 0 -> 1, v along 0 -> 3)."""
+    u, v = u[None, :, None], v[None, :, None]
+    c0, c1, c2, c3 = (q[:, None, k] for k in range(4))
+    p = (1 - u) * (1 - v) * c0 + u * (1 - v) * c1 + u * v * c2 + (1 - u) * v * c3
+    x = np.clip(np.rint(p[..., 0]).astype(np.intp), 0, gray.shape[1] - 1)
+    y = np.clip(np.rint(p[..., 1]).astype(np.intp), 0, gray.shape[0] - 1)
+    return gray[y, x].astype(np.float64)
+
+
 def _side(q):
     """Largest extent (px) of a quad (4, 2)."""
     return float(max(np.ptp(q[:, 0]), np.ptp(q[:, 1])))
 
 
 def _boxes(quads, w, h):
-    """Integer boxes (x0, y0, x1, y1) around each quad with a margin for the threshold windows."""
-    out = []
-    for q in quads:
-        x0, y0 = q.min(axis=0)
-        x1, y1 = q.max(axis=0)
-        side = max(x1 - x0, y1 - y0)
-        if side < 0.7 * _MIN_SIDE_PX * max(w, h) / 1920.0:
-            continue
-        m = 12 + 0.25 * side  # the 23 px threshold window sees the marker's surroundings
-        out.append([max(int(x0 - m), 0), max(int(y0 - m), 0), min(int(x1 + m) + 1, w),
-                    min(int(y1 + m) + 1, h)])  # fmt: skip
-    return out
+    """Integer boxes [x0, y0, x1, y1] around each quad (N, 4, 2) with a margin for the threshold
+    windows; quads below 0.7 of the plain detector's smallest marker get none."""
+    q = np.asarray(quads, np.float64).reshape(-1, 4, 2)
+    lo, hi = q.min(axis=1), q.max(axis=1)
+    side = (hi - lo).max(axis=1)
+    keep = side >= 0.7 * _MIN_SIDE_PX * max(w, h) / 1920.0
+    m = (12 + 0.25 * side[keep])[:, None]  # the 23 px threshold window sees the surroundings
+    b = np.hstack([np.maximum((lo[keep] - m).astype(np.int64), 0),
+                   np.minimum((hi[keep] + m).astype(np.int64) + 1, (w, h))])  # fmt: skip
+    return b.tolist()
 
 
 def _merge(boxes):
@@ -222,12 +257,9 @@ def _explained(boxes, centres, found):
     m = 0.25 * np.ptp(c, axis=1).max(axis=1)[:, None]
     lo, hi = c.min(axis=1) - m, c.max(axis=1) + m  # (M, 2)
     on = ((centres[:, None, :] >= lo[None]) & (centres[:, None, :] <= hi[None])).all(-1).any(-1)
-    out = []
-    for x0, y0, x1, y1 in boxes:
-        inside = (centres[:, 0] >= x0) & (centres[:, 0] < x1) & (centres[:, 1] >= y0)
-        inside &= centres[:, 1] < y1
-        out.append(bool(on[inside].all()))
-    return out
+    b = np.array(boxes, np.float64).reshape(-1, 1, 4)
+    inside = (centres[None] >= b[..., :2]).all(-1) & (centres[None] < b[..., 2:]).all(-1)  # (B, N)
+    return (~inside | on[None]).all(axis=1).tolist()
 
 
 def _mosaic(gray, boxes):
