@@ -18,6 +18,7 @@ this one misses a marker it knows is there.
 """
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import cv2
 import numpy as np
@@ -32,6 +33,7 @@ _DIRECT = 0.9  # a candidate scale above this saves too little: read the frame i
 _BIG_PX = 48  # a quad this large (reduced px, 8 px a cell) is decoded as well as at full size
 _SUBPIX_STOP = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01)
 _GAP = 6  # px of flat grey between mosaic tiles
+_OVERLAP = 1 / 6  # of the reduced image's height, each side of the cut between its two bands
 _MIN_SIDE_PX = 14.4  # smallest marker side the plain detector accepts at 1920 px (0.03 * 1920 / 4)
 
 
@@ -58,7 +60,10 @@ class Detector:
 
     def __init__(self, dictionary, scale=SCALE, subpix=True, windows=WINDOWS):
         self.scale = float(scale)
-        self.coarse = cv2.aruco.ArucoDetector(dictionary, refine_parameters(False, windows))
+        # The reduced image's top and bottom bands (one detector per thread).
+        self.coarse = [
+            cv2.aruco.ArucoDetector(dictionary, refine_parameters(False, windows)) for _ in range(2)
+        ]
         self.dictionary = dictionary
         # Two passes over the mosaic: the 13 and 23 px windows first (their contours start the
         # sub-pixel corners better: rendered fisheye 1.39 mm mean against 1.48 with the 3 px window's),
@@ -81,19 +86,27 @@ class Detector:
 
     def candidates(self, gray):
         """Quads (N, 4, 2) in full-frame pixels from the reduced-image pass, and their ids (-1:
-        rejected)."""
+        rejected). The reduced image is read as two overlapping bands on two threads (contour
+        tracing is one thread's work in OpenCV): a quad over the cut is wholly in one band unless it
+        is taller than 2 x the overlap - 6 px (a third of the frame's height; OpenCV drops quads
+        within 3 px of an image's edge)."""
         s = self.scale_for(gray.shape[1], gray.shape[0])
-        if s >= 1.0:
-            small = gray
-        else:
-            small = reduce(gray, s)
-        corners, ids, rejected = self.coarse.detectMarkers(small)
-        ids = [] if ids is None else ids.ravel().tolist()
-        quads = [np.asarray(q, np.float32).reshape(4, 2) for q in list(corners) + list(rejected)]
+        small = gray if s >= 1.0 else reduce(gray, s)
+        hs = small.shape[0]
+        ov, cut = max(int(hs * _OVERLAP), 16), hs // 2
+        bottom = _pool().submit(self.coarse[1].detectMarkers, small[cut - ov :])
+        found = [(0, self.coarse[0].detectMarkers(small[: cut + ov]))]
+        found.append((cut - ov, bottom.result()))
+        quads, ids = [], []
+        for y0, (corners, cid, rejected) in found:
+            cid = [] if cid is None else cid.ravel().tolist()
+            for q, i in zip(list(corners) + list(rejected), cid + [-1] * len(rejected)):
+                quads.append(np.asarray(q, np.float32).reshape(4, 2) + (0.0, y0))
+                ids.append(i)
         if not quads:
             return np.zeros((0, 4, 2), np.float32), []
         # Pixel centres: a reduced pixel i covers full pixels [i/s, (i+1)/s).
-        return (np.array(quads) + 0.5) / s - 0.5, ids + [-1] * len(rejected)
+        return ((np.array(quads) + 0.5) / s - 0.5).astype(np.float32), ids
 
     def detect(self, gray):
         """Markers in a full greyscale frame: ids and full-resolution corners (px)."""
@@ -112,7 +125,7 @@ class Detector:
         self.last_plain = int(plain.sum())
         out_c, out_i = [], []
         for k in np.flatnonzero(big):
-            c = quads[k].reshape(-1, 1, 2).copy()
+            c = quads[k].reshape(-1, 1, 2).astype(np.float32)
             cv2.cornerSubPix(gray, c, (5, 5), (-1, -1), _SUBPIX_STOP)
             out_c.append(c.reshape(4, 2))
             out_i.append(int(qids[k]))
@@ -168,6 +181,16 @@ class Detector:
         if not keep_i:
             return [], None
         return [c.reshape(1, 4, 2) for c in keep_c], np.array(keep_i, np.int32).reshape(-1, 1)
+
+
+_POOL = []
+
+
+def _pool():
+    """The one worker thread that reads the bottom band of every Detector's reduced image."""
+    if not _POOL:
+        _POOL.append(ThreadPoolExecutor(1, thread_name_prefix="detect-band"))
+    return _POOL[0]
 
 
 def reduce(gray, s):
