@@ -5,16 +5,19 @@ Where the time goes in cv2.aruco at 1080p: tracing the contours of three thresho
 (tens of thousands of contours in a busy room). The candidate pass does that once, on an image scaled
 by `scale` (0.42 of the pixels at 0.65 on 1080p; smaller frames are reduced less, 720p not at all:
 their markers are already few pixels), blurred by half a reduced pixel first (a Gaussian and a
-bilinear resize: a third of INTER_AREA's time, as anti-aliased). Every quad it finds, decoded or
-rejected, is cut out of the full-resolution frame with a margin, and the tiles are packed into one
+bilinear resize: a third of INTER_AREA's time, as anti-aliased), read as two overlapping bands on
+two threads (OpenCV traces contours on one). Every quad it finds, decoded or rejected, is cut out of
+the full-resolution frame with a margin, except the plain blobs (a quad one grey inside, like a
+chessboard's squares: every marker has white and black bits), and the tiles are packed into one
 small mosaic that full-resolution ArucoDetectors read: the 13 and 23 px windows first, then the 3 px
 window over the tiles whose candidates the first pass did not explain. Ids and corners therefore
 come from OpenCV at full resolution, as the plain detector's do; what can be lost is a small marker
 whose quad the reduced image does not show (a 25 px robot marker with a 1-2 px white margin merges
 with the robot behind it at some sampling phases: `make bench` counts these on shifted and rescaled
-copies of the real frames). Quads that decode in the reduced image at >= 8 px a cell are taken from
-it, their corners refined at full resolution. The Locator falls back to the plain detector when
-this one misses a marker it knows is there.
+copies of the real frames), and a marker taller than a third of the frame across its middle row
+(both bands cut it). Quads that decode in the reduced image at >= 8 px a cell are taken from it,
+their corners refined at full resolution. The Locator falls back to the tuned detector when this
+one misses a marker it knows is there.
 """
 
 import math
