@@ -208,8 +208,9 @@ def reduce(gray, s):
 def uniform(gray, quads, bits):
     """Per quad (N, 4, 2 full-frame px): True if it is a plain blob at full resolution (a
     chessboard square, a shadow, a light patch): its inner bits region all one grey, standing out
-    from its surroundings (no sample a third of the way to their grey). Every marker of every ArUco dictionary has white and black bits
-    (DICT_4X4_250: at least 2 of 16 white), so a marker's own quad never is one."""
+    from its surroundings (no sample a third of the way to their grey). Every marker of every
+    ArUco dictionary has white and black bits (DICT_4X4_250: at least 2 of 16 white), so a
+    marker's own quad never is one."""
     q = np.asarray(quads, np.float64).reshape(-1, 4, 2)
     if not len(q):
         return np.zeros(0, bool)
