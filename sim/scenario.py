@@ -54,6 +54,9 @@ DEFAULTS = {
         "yaw_drift": 0.0005,  # rad/s (the game rotation vector's slow drift)
         "blackouts": [],
     },
+    # The motors' static friction (duty): null = the chassis' min_duty (a calibrated robot); a
+    # number sets a mismatch (the wheels start later or earlier than the firmware thinks).
+    "motors": {"stiction": None},
     "slip": 0.03,  # fraction of wheel speed lost and thrown sideways; more when braking hard
     "network": {"delay_ms": 5.0, "jitter_ms": 2.0, "loss": 0.0},
     "robot": {
@@ -158,6 +161,10 @@ def load(name_or_path, **overrides):
     if len(set(ids)) != len(ids):
         raise ScenarioError("%s: marker ids %s are not all different" % (path, ids))
     sc["events"] = _events(sc["events"], path)
+    st = sc["motors"]["stiction"]
+    if st is not None and (isinstance(st, bool) or not isinstance(st, (int, float))
+                           or not 0.0 <= st <= 0.9):  # fmt: skip
+        raise ScenarioError("%s: motors.stiction must be null or a duty 0 to 0.9, not %r" % (path, st))
     sc["path"] = path
     return sc
 

@@ -2,8 +2,9 @@
 
 Runs on the simulated machine module's clock (sim/hw). Every tick it reads the chassis board's
 eight PWM outputs, turns them into wheel speeds through a DC-motor model (first-order lag, speed
-limit, static friction), into a body twist through the mecanum forward kinematics, loses and throws
-sideways a slip fraction (more when braking hard), and integrates the pose. It also answers the
+in proportion to the duty above a static friction threshold, wheel_max at full duty), into a body
+twist through the mecanum forward kinematics, loses and throws sideways a slip fraction (more when
+braking hard), and integrates the pose. It also answers the
 BNO086 emulator's motion() with the true specific force at the IMU's corner, plus the sensor's
 noise, bias and bias drift, and its yaw with offset, drift and integrated gyro noise.
 
@@ -24,7 +25,16 @@ import machine  # noqa: E402 - the simulated machine module, on the path set jus
 
 TAU_S = 0.05  # motor time constant, s
 BRAKE_TAU_S = 0.03  # both inputs low: the motor is shorted and stops faster
-STICTION = 0.05  # duty below which a wheel does not turn
+
+
+def wheel_speed(level, stiction, wheel_max):
+    """Steady wheel speed (rad/s) of a DC motor at signed PWM level (-1..1): it does not turn below
+    the static friction threshold stiction (duty) and turns in proportion to the duty above it,
+    (|level| - stiction) / (1 - stiction) x wheel_max (the speed at full duty)."""
+    a = min(1.0, abs(level))
+    if a <= stiction:
+        return 0.0
+    return math.copysign((a - stiction) / (1.0 - stiction) * wheel_max, level)
 
 
 class World:
@@ -32,6 +42,10 @@ class World:
         """pwm_pairs: the chassis board's (IN1, IN2) PWM objects, FL FR RL RR."""
         self.sc = sc
         self.cs = chassis_s
+        # The motors' static friction (duty): the firmware's min_duty is the team's calibration of
+        # it, so by default it is exact; a scenario's motors.stiction sets a miscalibrated one.
+        st = sc.get("motors", {}).get("stiction")
+        self.stiction = chassis_s.min_duty if st is None else float(st)
         self.pwm_pairs = pwm_pairs
         self.reversed_motors = set()  # wheels whose motor leads are swapped (bring-up faults)
         self.rng = rng
@@ -112,7 +126,7 @@ class World:
         self.t = (clock.now_us - self.t0_us) / 1e6
         cs = self.cs
         for i, d in enumerate(self._duties()):
-            target = 0.0 if abs(d) < STICTION else max(-1.0, min(1.0, d)) * cs.wheel_max
+            target = wheel_speed(d, self.stiction, cs.wheel_max)
             tau = BRAKE_TAU_S if d == 0.0 else TAU_S
             self.w[i] += (target - self.w[i]) * min(1.0, dt / tau)
         vx, vy, wz = mecanum.forward(self.w, cs.wheel_radius, cs.half_wheelbase, cs.half_track)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from firmware.chassis_esp32 import chassis_settings
+from firmware.chassis_esp32.motors import duty_to_u16
 from pi import motion, motion_api
 from pi.settings import SUPERVISOR, motion_settings
 from portable import mecanum
@@ -16,6 +17,7 @@ MS = motion_settings()
 SUP = {row[0]: row[1] for row in SUPERVISOR}
 A_LIN, A_ANG = SUP["accel_lin"], SUP["accel_ang"]
 GEO = (MS.wheel_radius, MS.half_wheelbase, MS.half_track)
+CS = {row[0]: row[1] for row in chassis_settings.TABLE}
 
 
 def _goal(x, y, th, **limits):
@@ -74,12 +76,13 @@ def test_plans_respect_speed_wheel_and_ramp_limits_and_axes_arrive_together(goal
 
 
 class Plant:
-    """The chassis (its saturation and ramp, firmware/chassis_esp32/drive.py), motors with a lag and
-    the dead band / min duty step, slip; integrated at 1 kHz. The controller sees the true pose."""
+    """The chassis (its saturation and ramp, firmware/chassis_esp32/drive.py), its duty mapping (dead
+    band, min_duty: firmware motors.py), DC motors with a lag that turn in proportion to the duty above
+    their static friction (sim/world.py), slip; integrated at 1 kHz. The controller sees the true pose."""
 
-    def __init__(self, pose, slip=0.03, lag=0.05):
+    def __init__(self, pose, slip=0.03, lag=0.05, stiction=CS["min_duty"]):
         self.x, self.y, self.th = pose
-        self.slip, self.lag = slip, lag
+        self.slip, self.lag, self.stiction = slip, lag, stiction
         self.out = (0.0, 0.0, 0.0)
         self.w = [0.0] * 4
 
@@ -87,9 +90,9 @@ class Plant:
         k = mecanum.saturation_scale(*cmd, *GEO, MS.wheel_max)
         self.out = mecanum.ramp(self.out, tuple(c * k for c in cmd), A_LIN, A_ANG, dt)
         for i, wi in enumerate(mecanum.inverse(*self.out, *GEO)):
-            d = abs(wi) / MS.wheel_max
-            level = 0.0 if d <= 0.02 else 0.08 + 0.92 * (d - 0.02) / 0.98  # chassis motors.py
-            self.w[i] += (math.copysign(level, wi) * MS.wheel_max - self.w[i]) * dt / self.lag
+            level = duty_to_u16(abs(wi) / MS.wheel_max, CS["deadband"], CS["min_duty"])[1] / 65535
+            speed = max(0.0, level - self.stiction) / (1.0 - self.stiction) * MS.wheel_max
+            self.w[i] += (math.copysign(speed, wi) - self.w[i]) * dt / self.lag
         vx, vy, wz = mecanum.forward(self.w, *GEO)
         vx, vy, wz = vx * (1 - self.slip), vy * (1 - self.slip), wz * (1 - self.slip / 2)
         tx, ty = mecanum.body_to_table(vx, vy, self.th)

@@ -9,13 +9,16 @@ _FULL = 65535
 
 
 def duty_to_u16(duty, deadband, min_duty):
-    """Signed duty (-1..1) to (sign, duty_u16); below the dead band 0, above it >= min_duty."""
+    """Signed duty (-1..1, the share of wheel_max asked) to (sign, duty_u16); below the dead band 0.
+
+    A DC motor turns at (level - min_duty) / (1 - min_duty) x wheel_max above its static friction
+    min_duty, so level = min_duty + (1 - min_duty) x duty makes the wheel turn at duty x wheel_max."""
     a = abs(duty)
     if a <= deadband:
         return 0, 0
     if a > 1.0:
         a = 1.0
-    level = min_duty + (1.0 - min_duty) * (a - deadband) / (1.0 - deadband)
+    level = min_duty + (1.0 - min_duty) * a
     return (1 if duty > 0 else -1), int(level * _FULL + 0.5)
 
 

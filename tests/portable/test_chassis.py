@@ -87,7 +87,10 @@ def test_ramp_limits_linear_step_as_a_vector():
 def test_duty_mapping_deadband_and_min_duty():
     assert duty_to_u16(0.01, 0.02, 0.08) == (0, 0)
     sign, level = duty_to_u16(-0.021, 0.02, 0.08)
-    assert sign == -1 and abs(level - 0.08 * 65535) < 200
+    assert sign == -1 and abs(level - (0.08 + 0.92 * 0.021) * 65535) < 2
+    # Above the static friction min_duty the level is linear in duty: wheel speed = duty x wheel_max.
+    for d in (0.03, 0.1, 0.5):
+        assert abs(duty_to_u16(d, 0.02, 0.08)[1] / 65535 - (0.08 + 0.92 * d)) < 1e-4
     assert duty_to_u16(1.0, 0.02, 0.08) == (1, 65535)
     assert duty_to_u16(7.0, 0.02, 0.08) == (1, 65535)
 
