@@ -164,7 +164,9 @@ def load(name_or_path, **overrides):
     st = sc["motors"]["stiction"]
     if st is not None and (isinstance(st, bool) or not isinstance(st, (int, float))
                            or not 0.0 <= st <= 0.9):  # fmt: skip
-        raise ScenarioError("%s: motors.stiction must be null or a duty 0 to 0.9, not %r" % (path, st))
+        raise ScenarioError(
+            "%s: motors.stiction must be null or a duty 0 to 0.9, not %r" % (path, st)
+        )
     sc["path"] = path
     return sc
 

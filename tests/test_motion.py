@@ -102,9 +102,9 @@ class Plant:
         return self.x, self.y, self.th
 
 
-def _drive(goal, start, t_max=20.0):
+def _drive(goal, start, t_max=20.0, **plant):
     c = motion.Controller(MS, A_LIN, A_ANG)
-    plant = Plant(start)
+    plant = Plant(start, **plant)
     c.start(0.0, start, goal)
     trace, cmd = [], (0.0, 0.0, 0.0)
     for k in range(int(t_max * 1000)):
@@ -131,6 +131,22 @@ def test_random_goals_with_a_simple_plant_arrive_in_time_without_overshoot():
         past = (tr[:, :2] - (x, y)) @ (d / np.linalg.norm(d))
         assert past.max() <= 1.0  # mm beyond the target along the way in
         assert res["time_s"] <= 1.1 * res["profile_time_s"] + 0.05
+
+
+@pytest.mark.parametrize("stiction", [0.06, 0.10])
+def test_motors_whose_friction_differs_from_min_duty_still_arrive_without_overshoot(stiction):
+    # The chassis calibrated min_duty 0.08; these motors start at another duty, so every slow wheel
+    # turns faster (0.06) or slower (0.10) than asked: the feedback has to make up for it.
+    rng = np.random.default_rng(7)
+    for _ in range(4):
+        start = (rng.uniform(300, 2700), rng.uniform(300, 1700), rng.uniform(-3, 3))
+        x, y, th = rng.uniform(300, 2700), rng.uniform(300, 1700), rng.uniform(-3, 3)
+        res, tr = _drive(_goal(x, y, th), start, stiction=stiction)
+        assert res["state"] == "arrived", res
+        assert math.hypot(tr[-1, 0] - x, tr[-1, 1] - y) <= MS.pos_tol
+        d = np.array([x - start[0], y - start[1]])
+        assert ((tr[:, :2] - (x, y)) @ (d / np.linalg.norm(d))).max() <= 1.0
+        assert res["time_s"] <= 1.15 * res["profile_time_s"]
 
 
 def test_a_path_drives_through_its_waypoints_without_stopping_and_keeps_their_speed_limits():

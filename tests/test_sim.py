@@ -156,3 +156,36 @@ def test_tuning_reports_a_corrupt_row_and_never_gives_nan(tmp_path, capsys):
     f = models.make("ekf", s)
     run(f, read_log(log).inputs)
     assert np.all(np.isfinite(f.P)) and np.all(np.linalg.eigvalsh(f.P) > 0)
+
+
+@pytest.mark.parametrize("stiction", [None, 0.05, 0.11])
+def test_each_wheel_turns_as_the_firmware_asks_when_min_duty_matches_its_friction(stiction):
+    # The real chassis firmware's duty mapping on the simulated PWM, the world's DC motors: with the
+    # default (friction = min_duty) a wheel turns at duty x wheel_max, slow or fast; a motor that
+    # needs more duty (0.11) or less (0.05) than the firmware's min_duty turns slower or faster.
+    from sim.rig import Robot
+
+    sc = scenario.load("thesis_static")
+    sc["motors"]["stiction"] = stiction
+    robot = Robot(sc)
+    robot.world.start()
+    cs = robot.cs
+    for duty in (0.03, 0.1, 0.6):
+        robot.chassis.motors.drive([duty, -duty, duty, -duty])
+        robot.clock.advance_us(600000)  # 12 motor time constants
+        want = duty * cs.wheel_max
+        got = robot.world.w
+        assert np.allclose(np.abs(got), abs(got[0]), rtol=1e-9)
+        assert got[0] >= 0 >= got[1]  # a motor that needs 0.11 does not start at duty 0.03
+        s = cs.min_duty if stiction is None else stiction
+        level = cs.min_duty + (1 - cs.min_duty) * duty
+        assert abs(got[0] - max(0.0, level - s) / (1 - s) * cs.wheel_max) < 1e-3 * cs.wheel_max
+        if stiction is None:
+            assert abs(got[0] - want) < 1e-3 * want
+        elif stiction > cs.min_duty:
+            assert got[0] < 0.999 * want
+        else:
+            assert got[0] > 1.001 * want
+    robot.chassis.motors.drive([0.01] * 4)  # within the dead band: nothing turns
+    robot.clock.advance_us(600000)
+    assert max(abs(w) for w in robot.world.w) < 1e-6
