@@ -491,7 +491,8 @@ class Ekf(Filter):
         self._cmd_prev = (t, vx, vy, wz)
         sv = s.slip_floor + s.slip_frac * math.hypot(vx, vy) + s.cmd_timing * rate_v
         so = s.slip_omega + s.slip_frac * abs(wz) + s.cmd_timing * rate_w
-        self._measure(M.commanded_twist, (self.r, vx, vy, wz, sv, so))
+        k = 1.0 - s.slip_mean  # the rollers lose this share of the commanded speed on average
+        self._measure(M.commanded_twist, (self.r, k * vx, k * vy, wz, sv, so))
         self._check()
 
     def _standstill(self, t):

@@ -37,6 +37,7 @@ FILTER = (
     ("ekf_hz", 100.0, 10.0, 1000.0, "Hz", "covariance propagation rate (IMU samples are averaged)"),
     ("slip_frac", 0.15, 0.0, 2.0, "", "commanded-twist prior: 1-sigma as a fraction of speed"),
     ("slip_floor", 30.0, 0.1, 10000.0, "mm/s", "commanded-twist prior: 1-sigma floor"),
+    ("slip_mean", 0.03, 0.0, 0.5, "", "commanded-twist prior: mean share of speed lost to slip (thesis: 3 %)"),
     ("slip_omega", 0.3, 0.001, 100.0, "rad/s", "commanded-twist prior: 1-sigma yaw rate"),
     ("cmd_timing", 0.05, 0.0, 1.0, "s", "commanded-twist prior: timing doubt (x the twist's rate of change)"),
     ("zupt_sigma", 2.0, 0.01, 1000.0, "mm/s", "zero-velocity update 1-sigma"),
