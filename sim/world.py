@@ -4,9 +4,9 @@ Runs on the simulated machine module's clock (sim/hw). Every tick it reads the c
 eight PWM outputs, turns them into wheel speeds through a DC-motor model (first-order lag, speed
 in proportion to the duty above a static friction threshold, wheel_max at full duty), into a body
 twist through the mecanum forward kinematics, loses and throws sideways a slip fraction (more when
-braking hard), and integrates the pose. It also answers the
-BNO086 emulator's motion() with the true specific force at the IMU's corner, plus the sensor's
-noise, bias and bias drift, and its yaw with offset, drift and integrated gyro noise.
+braking hard), and integrates the pose. It also answers the BNO086 emulator's motion() with the true
+specific force at the IMU's corner, plus the sensor's noise, bias and bias drift, and its yaw with
+offset, drift and integrated gyro noise.
 
 A kidnap (kidnap()) lifts the robot off the table and puts it down elsewhere: for its duration the
 wheels turn in the air, the pose follows a smooth carry (minimum-jerk in x, y and yaw, up and down
