@@ -344,10 +344,16 @@ class Supervisor:
                 vx = vy = wz = 0.0
             if self.usable(self.chassis) is None:
                 self.chassis.link.send(schema.CHASSIS_CMD, (vx, vy, wz))
-            # The chassis ramps what it is sent and its wheels follow with a lag: mirror both for the
-            # filter's commanded-twist prior.
-            self.ramped = mecanum.ramp(self.ramped, (vx, vy, wz), s.accel_lin, s.accel_ang, dt)
-            k = 1.0 if s.motor_lag_s <= 0 else min(1.0, dt / s.motor_lag_s)
+            # The chassis scales what it is sent so no wheel exceeds wheel_max, ramps it, and its
+            # wheels follow with a lag: mirror all three for the filter's commanded-twist prior. The
+            # prior is the twist the wheels have now: what was just sent acts from now on, through
+            # the lag (exact for a first-order motor held over dt).
+            now_twist = self.expected
+            self.ramped = self._chassis_step(self.ramped, (vx, vy, wz), dt)
+            # Driving nothing, the chassis leaves both bridge inputs low: the motors are shorted and
+            # stop faster (brake_lag_s) than they follow a duty (motor_lag_s).
+            lag = s.brake_lag_s if self.ramped == (0.0, 0.0, 0.0) else s.motor_lag_s
+            k = 1.0 if lag <= 0 else 1.0 - math.exp(-dt / lag)
             self.expected = tuple(e + (r - e) * k for e, r in zip(self.expected, self.ramped))
             if (
                 self.ramped == (0.0, 0.0, 0.0)
@@ -356,7 +362,7 @@ class Supervisor:
             ):
                 self.expected = (0.0, 0.0, 0.0)  # settled: standstill can be declared
             if self.chassis.up:
-                feed(self.filter, "cmd", (now,) + tuple(self.expected), self.log)
+                feed(self.filter, "cmd", (now,) + tuple(now_twist), self.log)
             self._motion_events()  # motion (issue 16)
         if self.live is not None:  # the live view / MCAP scene, rate-limited inside
             self.live.update(now)
@@ -365,6 +371,15 @@ class Supervisor:
                 c.sub_next = now + c.sub_period
                 self._send(c, self.pose_reply(now))
         self.health.tick(self, now)
+
+    def _chassis_step(self, out, goal, dt):
+        """The chassis' driven twist after dt s (firmware drive.Drive.update's saturate, ramp, saturate)."""
+        ms, s = self.ms, self.s
+        geo = (ms.wheel_radius, ms.half_wheelbase, ms.half_track, ms.wheel_max)
+        k = mecanum.saturation_scale(*goal, *geo)
+        out = mecanum.ramp(out, (goal[0] * k, goal[1] * k, goal[2] * k), s.accel_lin, s.accel_ang, dt)
+        k = mecanum.saturation_scale(*out, *geo)
+        return (out[0] * k, out[1] * k, out[2] * k)
 
     def _body_target(self, now):
         frame, vx, vy, wz = self.target
