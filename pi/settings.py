@@ -116,7 +116,7 @@ SUPERVISOR = (
     ("accel_lin", 1500.0, 10.0, 20000.0, "mm/s^2", "the chassis' ramp (mirror of its setting)"),
     ("accel_ang", 8.0, 0.1, 100.0, "rad/s^2", "the chassis' angular ramp"),
     ("motor_lag_s", 0.06, 0.0, 1.0, "s", "time constant of the wheels behind the ramp (motor + link)"),
-    ("brake_lag_s", 0.03, 0.0, 1.0, "s", "time constant of the wheels stopping once the ramp is at zero (shorted)"),
+    ("brake_lag_s", 0.03, 0.0, 1.0, "s", "time constant of the wheels stopping, ramp at 0 (motors shorted)"),
     ("speed_limit", 1500.0, 10.0, 30000.0, "mm/s", "API velocities are clamped to this"),
     ("omega_limit", 10.0, 0.1, 30.0, "rad/s", "API yaw rates are clamped to this"),
     ("max_clients", 16, 1, 1000, "", "API connections; at the cap the longest-idle one is closed"),

@@ -377,7 +377,9 @@ class Supervisor:
         ms, s = self.ms, self.s
         geo = (ms.wheel_radius, ms.half_wheelbase, ms.half_track, ms.wheel_max)
         k = mecanum.saturation_scale(*goal, *geo)
-        out = mecanum.ramp(out, (goal[0] * k, goal[1] * k, goal[2] * k), s.accel_lin, s.accel_ang, dt)
+        out = mecanum.ramp(
+            out, (goal[0] * k, goal[1] * k, goal[2] * k), s.accel_lin, s.accel_ang, dt
+        )
         k = mecanum.saturation_scale(*out, *geo)
         return (out[0] * k, out[1] * k, out[2] * k)
 
