@@ -54,6 +54,11 @@ DELAY_EXCITE_S = 0.5  # s
 # A delay still doubted by more than this fraction of delay_step_sigma (at the start, after a
 # declared step) learns from every moving pose: a rough delay costs more than what bias it absorbs.
 UNGATED = 1.0 / 3.0
+# A pose stamped less than this share of the usual gap after the one before was held back behind it
+# (a stream delivered in order, without a frame clock): it carries the same lateness, so it is no
+# new evidence of a delay step (it is still fused).
+HELD_GAP = 0.25
+GAP_EMA = 0.05  # weight of each new stamp gap in the usual gap's running mean
 EXCITE_LEVER = 100.0  # mm: a yaw acceleration (rad/s^2) counts as this many mm/s^2 per rad/s^2
 STEP_SLACK = 1e-9  # s: an EKF step is due when the accumulated time reaches 1/ekf_hz less this
 
@@ -139,6 +144,8 @@ class Ekf(Filter):
         self._cmd_change_t = -1e9  # last time the commanded twist changed fast (delay_excite)
         self._dstep = (0.0, 0.0)  # CUSUM sums of the delay's normalised updates (up, down)
         self.delay_steps = 0  # delay steps declared (the doubt raised to delay_step_sigma)
+        self._stamp = None  # newest camera stamp, arrival - age (s)
+        self._gap = None  # running mean of the gap between camera stamps (s)
 
     # ---- public inputs -----------------------------------------------------------------------
     def imu(self, t, ax, ay, yaw):
@@ -197,7 +204,8 @@ class Ekf(Filter):
         d = self.delay()[0]  # stamped with the delay learnt so far; its state corrects the rest
         t_c = t_arrival - age - d
         z = (x, y, theta, max(sigma_xy * s.cam_sigma_scale, s.cam_sigma_min),
-             max(sigma_theta * s.cam_sigma_scale, s.cam_theta_sigma_min), d)  # fmt: skip
+             max(sigma_theta * s.cam_sigma_scale, s.cam_theta_sigma_min), d,
+             self._held(t_arrival - age))  # fmt: skip
         if not self.initialized:
             for t_s, _bx, _by, yaw_s in self._buf.imu:  # the IMU yaw at the capture time aligns psi
                 if t_s <= t_c:
@@ -215,6 +223,18 @@ class Ekf(Filter):
         if self._imu_stale(t_arrival):
             self._advance(t_arrival - self.horizon)
         return True
+
+    def _held(self, stamp):
+        """True if the pose stamped at stamp (s, arrival - age) came bunched behind the one before."""
+        prev, self._stamp = self._stamp, stamp
+        if prev is None:
+            return False
+        gap = stamp - prev
+        held = self._gap is not None and gap < HELD_GAP * self._gap
+        if gap > 0.0:
+            g = gap if self._gap is None else min(gap, 4.0 * self._gap)
+            self._gap = g if self._gap is None else self._gap + GAP_EMA * (g - self._gap)
+        return held
 
     # ---- outputs -----------------------------------------------------------------------------
     def delay(self):
@@ -517,7 +537,7 @@ class Ekf(Filter):
         )
 
     def _camera_update(self, z):
-        x, y, theta, sxy, sth, d_used = z
+        x, y, theta, sxy, sth, d_used, held = z
         # Just (re-)initialised, position and velocity still settling, would be taken for a delay
         # error; standing still, there is nothing to learn from; at a constant twist a delay error
         # is a position lag, a bias or a yaw offset (learnt only near twist changes, unless still
@@ -564,7 +584,7 @@ class Ekf(Filter):
         self.accepted += 1
         d0, p0 = float(self.x[S.DLY]), float(self.P[S.DLY, S.DLY])
         self._fuse(inn, gain)
-        if not frozen:
+        if not frozen and not held:
             self._delay_step(d0, p0)
         self.x[S.DLY] = min(max(self.x[S.DLY], 0.0), self.s.delay_max)
         self._set_horizon()
