@@ -349,7 +349,10 @@ class Supervisor:
             # prior is the twist the wheels have now: what was just sent acts from now on, through
             # the lag (exact for a first-order motor held over dt).
             now_twist = self.expected
-            self.ramped = self._chassis_step(self.ramped, (vx, vy, wz), dt)
+            ms = self.ms
+            self.ramped = mecanum.drive_step(self.ramped, (vx, vy, wz), s.accel_lin, s.accel_ang,
+                                             dt, ms.wheel_radius, ms.half_wheelbase, ms.half_track,
+                                             ms.wheel_max)  # fmt: skip
             # Driving nothing, the chassis leaves both bridge inputs low: the motors are shorted and
             # stop faster (brake_lag_s) than they follow a duty (motor_lag_s).
             lag = s.brake_lag_s if self.ramped == (0.0, 0.0, 0.0) else s.motor_lag_s
@@ -371,17 +374,6 @@ class Supervisor:
                 c.sub_next = now + c.sub_period
                 self._send(c, self.pose_reply(now))
         self.health.tick(self, now)
-
-    def _chassis_step(self, out, goal, dt):
-        """The chassis' driven twist after dt s (firmware drive.Drive.update's saturate, ramp, saturate)."""
-        ms, s = self.ms, self.s
-        geo = (ms.wheel_radius, ms.half_wheelbase, ms.half_track, ms.wheel_max)
-        k = mecanum.saturation_scale(*goal, *geo)
-        out = mecanum.ramp(
-            out, (goal[0] * k, goal[1] * k, goal[2] * k), s.accel_lin, s.accel_ang, dt
-        )
-        k = mecanum.saturation_scale(*out, *geo)
-        return (out[0] * k, out[1] * k, out[2] * k)
 
     def _body_target(self, now):
         frame, vx, vy, wz = self.target

@@ -71,6 +71,16 @@ def ramp(current, target, a_lin, a_ang, dt):
     return (current[0] + dvx, current[1] + dvy, current[2] + dwz)
 
 
+def drive_step(current, target, a_lin, a_ang, dt, r, lx, ly, w_max):
+    """The chassis' driven twist after dt (s): target saturated to w_max (rad/s), ramped from
+    current within a_lin (mm/s^2) and a_ang (rad/s^2), saturated again (the linear and angular
+    parts ramp at their own rates, so a mid-ramp twist can ask more of a wheel than either end)."""
+    k = saturation_scale(target[0], target[1], target[2], r, lx, ly, w_max)
+    out = ramp(current, (target[0] * k, target[1] * k, target[2] * k), a_lin, a_ang, dt)
+    k = saturation_scale(out[0], out[1], out[2], r, lx, ly, w_max)
+    return (out[0] * k, out[1] * k, out[2] * k)
+
+
 def body_to_table(vx, vy, theta):
     """Body-frame velocity (mm/s) to table frame for robot yaw theta (rad)."""
     c = math.cos(theta)

@@ -75,8 +75,6 @@ class Detector:
             (cv2.aruco.ArucoDetector(dictionary, p), p)
             for p in (refine_parameters(subpix, (13, 23)), refine_parameters(subpix, (3,)))
         ]
-        self.last_candidates = 0  # quads the last reduced pass found
-        self.last_plain = 0  # of which plain blobs, not read again
 
     def scale_for(self, w, h):
         """Candidate pass scale for w x h frames: `scale` at 1920 px wide, never a reduced image
@@ -97,7 +95,7 @@ class Detector:
         small = gray if s >= 1.0 else reduce(gray, s)
         hs = small.shape[0]
         ov, cut = max(int(hs * _OVERLAP), 16), hs // 2
-        bottom = _pool().submit(self.coarse[1].detectMarkers, small[cut - ov :])
+        bottom = _BAND_WORKER.submit(self.coarse[1].detectMarkers, small[cut - ov :])
         found = [(0, self.coarse[0].detectMarkers(small[: cut + ov]))]
         found.append((cut - ov, bottom.result()))
         quads, ids = [], []
@@ -118,14 +116,12 @@ class Detector:
         if not self.reduces(w, h):  # little to gain from a reduced pass: two passes on the frame
             return self._dedupe(self._read(gray, w, h))
         quads, qids = self.candidates(gray)
-        self.last_candidates = len(quads)
         qids = np.array(qids, np.int64)
         # Decoded in the reduced image at >= 8 px a cell: corners refined here. A large quad that
         # did not decode (a plate around a marker, a marker seen obliquely) goes to the mosaic, and
         # so does every other quad but the plain blobs (a chessboard's squares: no marker).
         big = (qids >= 0) & (np.ptp(quads, axis=1).max(axis=1) * s > _BIG_PX)
         plain = (qids < 0) & uniform(gray, quads, self.dictionary.markerSize)
-        self.last_plain = int(plain.sum())
         out_c, out_i = [], []
         for k in np.flatnonzero(big):
             c = quads[k].reshape(-1, 1, 2).astype(np.float32)
@@ -186,14 +182,9 @@ class Detector:
         return [c.reshape(1, 4, 2) for c in keep_c], np.array(keep_i, np.int32).reshape(-1, 1)
 
 
-_POOL = []
-
-
-def _pool():
-    """The one worker thread that reads the bottom band of every Detector's reduced image."""
-    if not _POOL:
-        _POOL.append(ThreadPoolExecutor(1, thread_name_prefix="detect-band"))
-    return _POOL[0]
+# The one worker thread (started at the first submit) that reads the bottom band of every
+# Detector's reduced image.
+_BAND_WORKER = ThreadPoolExecutor(1, thread_name_prefix="detect-band")
 
 
 def reduce(gray, s):

@@ -82,18 +82,9 @@ class Drive:
         if timed_out:
             self.target = _ZERO
             self.faults |= 1 << schema.F_LINK_TIMEOUT
-        vx, vy, wz = self.target
-        k = mecanum.saturation_scale(
-            vx, vy, wz, s.wheel_radius, s.half_wheelbase, s.half_track, s.wheel_max
-        )
-        goal = (vx * k, vy * k, wz * k)
-        out = mecanum.ramp(self.out, goal, s.accel_lin, s.accel_ang, dt_ms / 1000.0)
-        # The linear and angular parts ramp at their own rates, so a mid-ramp twist can ask more
-        # of a wheel than either end does: saturate again (same direction, slower).
-        k = mecanum.saturation_scale(
-            out[0], out[1], out[2], s.wheel_radius, s.half_wheelbase, s.half_track, s.wheel_max
-        )
-        self.out = (out[0] * k, out[1] * k, out[2] * k)
+        self.out = mecanum.drive_step(self.out, self.target, s.accel_lin, s.accel_ang,
+                                      dt_ms / 1000.0, s.wheel_radius, s.half_wheelbase,
+                                      s.half_track, s.wheel_max)  # fmt: skip
         w = mecanum.inverse(
             self.out[0], self.out[1], self.out[2], s.wheel_radius, s.half_wheelbase, s.half_track
         )
@@ -102,5 +93,5 @@ class Drive:
         if timed_out:
             self.state = TIMEOUT
         else:
-            self.state = DRIVING if moving or goal != _ZERO else IDLE
+            self.state = DRIVING if moving or self.target != _ZERO else IDLE
         return self.duties
