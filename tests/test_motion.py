@@ -235,3 +235,60 @@ def test_goto_segments_of_the_ideal_stream_generator_run_the_controller_closed_l
     assert math.hypot(x - 1900, y - 1300) <= MS.pos_tol and abs(motion.wrap(th - 1.5)) <= MS.yaw_tol
     est = run(models.make("ekf", {"imu_x": 120.0, "imu_y": 140.0}), events(d))
     assert math.hypot(est[-1, 1] - x, est[-1, 2] - y) < 5.0  # the streams are consistent with it
+
+
+def _hold_at(c, t0, t1, pose, dt=0.02):
+    """Feed the controller the estimated pose (x, y, theta) from t0 to t1 s; the twists it sent."""
+    out = []
+    for k in range(int(round((t1 - t0) / dt))):
+        out.append(c.update(t0 + k * dt, pose(t0 + k * dt), dt))
+        if c.active is None:
+            break
+    return out
+
+
+def test_arrival_waits_for_the_estimate_to_stop_moving_and_counts_from_entering_the_tolerance():
+    c = motion.Controller(MS, A_LIN, A_ANG)
+    goal = (1000.0, 800.0, 0.0)
+    c.start(0.0, goal, _goal(*goal))  # already there: the final approach from the start
+    # The estimate converges by 1.4 mm over 0.8 s, inside pos_tol the whole time (the camera's view
+    # of the robot standing coming in after a stop): that is no arrival yet.
+    drift = 0.7 * MS.pos_tol
+
+    def pose(t):
+        return (goal[0] - drift + min(t, 0.8) / 0.8 * 2 * drift, goal[1], 0.0)
+
+    _hold_at(c, 0.0, 0.8, pose)
+    assert c.active is not None and c.last is None
+    _hold_at(c, 0.8, 0.8 + 2 * MS.settle_s, pose)
+    assert c.last["state"] == "arrived"
+    assert c.last["time_s"] <= 0.02  # since it entered the tolerance, not since it stopped moving
+
+
+def test_after_a_stop_no_creep_starts_before_the_camera_can_have_seen_the_robot_standing():
+    c = motion.Controller(MS, A_LIN, A_ANG)
+    goal = (1000.0, 800.0, 0.0)
+    c.start(0.0, goal, _goal(*goal))
+    near = (goal[0] - 0.5 * MS.pos_tol, goal[1], 0.0)
+    off = (goal[0] - 3.0 * MS.pos_tol, goal[1], 0.0)  # the estimate, corrected after the stop
+    sent = _hold_at(c, 0.0, 0.1, lambda t: near)
+    assert all(s == (0.0, 0.0, 0.0) for s in sent)
+    sent = _hold_at(c, 0.1, MS.confirm_s - 0.01, lambda t: off)
+    assert len(sent) >= 5 and all(
+        s == (0.0, 0.0, 0.0) for s in sent
+    )  # the stop at 0 s: unconfirmed
+    sent = _hold_at(c, MS.confirm_s + 0.01, MS.confirm_s + 0.11, lambda t: off)
+    assert sent[-1][0] > 0  # then it creeps toward the goal (+x, body = table at yaw 0)
+
+
+def test_the_final_approach_crawls_over_its_last_millimetres():
+    rng = np.random.default_rng(161)
+    for _ in range(4):
+        start = (rng.uniform(300, 2700), rng.uniform(300, 1700), rng.uniform(-3, 3))
+        x, y, th = rng.uniform(300, 2700), rng.uniform(300, 1700), rng.uniform(-3, 3)
+        res, tr = _drive(_goal(x, y, th), start)
+        assert res["state"] == "arrived", res
+        d = np.hypot(tr[:, 0] - x, tr[:, 1] - y)
+        speed = np.hypot(*np.diff(tr[:, :2], axis=0).T) * 1000.0  # mm/s, the plant at 1 kHz
+        near = d[1:] < 0.5 * MS.crawl_mm
+        assert near.any() and speed[near].max() <= 1.2 * MS.crawl_v
