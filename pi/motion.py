@@ -16,16 +16,15 @@ through the waypoints; a goto is a path of one waypoint. Planning (`plan`):
 Tracking (`Controller.update`, at cmd_hz): twist = planned twist lead_s ahead (feedforward) +
 kp x pose error (clamped), in the table frame, turned to the body frame, saturated at wheel_max and
 ramped the way the chassis ramps (what is sent is what the board will do). From approach_s before the
-profile ends, the final approach drives the remaining error d' (the error less what the robot will
-still roll, speed x stop_s) with speed <= min(sqrt(crawl_v^2 + 2 a (d' - crawl_mm)), max(kp d',
-crawl_v)): it brakes to crawl_v by crawl_mm and crawls the rest, so it can always stop in time (no
-overshoot), and never below v_min at the wheels (the chassis' dead band would stall it). After a stop
-it starts no new creep for confirm_s: the estimate at a stop is a few mm off (wheel slip while braking,
-the camera's timing while moving) and only a camera pose of the robot standing, fused after the
-fusion horizon, shows where it really stopped. Arrived: the position and yaw errors stay within
-pos_tol and yaw_tol for settle_s, and the estimate moved less than still_mm / still_rad over that
-time (it is not still converging); the time counts to the start of that window. A plan starts from
-rest: a motion that replaces a moving one relies on the feedback while the chassis ramps.
+profile ends, the final approach drives the remaining error with speed <= min(sqrt(2 a d'), kp d'),
+d' = the error less what the robot will still roll (speed x stop_s), so it can always stop in time (no
+overshoot), and never below v_min at the wheels (the chassis' dead band would stall it). Arrived: the
+position and yaw errors stay within pos_tol and yaw_tol for settle_s and the estimate moved less than
+still_mm / still_rad over that time: at a stop the estimate is a few mm off (wheel slip while braking,
+the camera's timing while moving) until camera poses of the robot standing are fused, after the
+fusion horizon; an estimate still converging on them is not an arrival. The time counts to the
+start of that window. A plan starts from rest: a motion that replaces a moving one relies on the
+feedback while the chassis ramps.
 """
 
 import math
@@ -235,8 +234,7 @@ class Controller:
         mid = self._next_id
         self._next_id += 1
         self.active = {"id": mid, "kind": goal["kind"], "plan": p, "t0": t, "timeout": timeout,
-                       "since": None, "phase": "moving", "lim": lim, "stopped": None,
-                       "window": []}  # fmt: skip
+                       "since": None, "phase": "moving", "lim": lim, "window": []}  # fmt: skip
         self.events.append({"event": "motion", "id": mid, "state": "started", "kind": goal["kind"],
                             "profile_time_s": p.duration, "target": self._target(p)})  # fmt: skip
         return mid
@@ -306,16 +304,6 @@ class Controller:
             else:
                 m["since"] = None
             twist = self._approach(ex, ey, eth, dist, pose[2], vel, m["lim"])
-            if twist == (0.0, 0.0, 0.0):
-                if m["stopped"] is None:
-                    m["stopped"] = t
-            elif m["stopped"] is not None:
-                if t - m["stopped"] < ms.confirm_s and self.out == (0.0, 0.0, 0.0):
-                    # Stopped a moment ago: the estimate has not yet seen the robot standing (the
-                    # camera's delay), so a creep now would chase a stale error. Wait, then decide.
-                    twist = (0.0, 0.0, 0.0)
-                else:
-                    m["stopped"] = None
         else:
             ref, _ = p.at(tau)
             _r, ff = p.at(tau + ms.lead_s)
@@ -365,9 +353,7 @@ class Controller:
             toward = (vel[0] * ex + vel[1] * ey) / dist
             left = dist - max(0.0, toward) * ms.stop_s
             if left > _HOLD * ms.pos_tol:
-                cv = min(ms.crawl_v, lim.v)
-                brake = math.sqrt(cv * cv + 2.0 * ms.approach_accel * max(0.0, left - ms.crawl_mm))
-                v = min(brake, max(ms.kp_lin * left, cv), lim.v)
+                v = min(math.sqrt(2.0 * ms.approach_accel * left), ms.kp_lin * left, lim.v)
         w = 0.0
         toward = vel[2] if eth > 0 else -vel[2]
         left = abs(eth) - max(0.0, toward) * ms.stop_s

@@ -141,6 +141,7 @@ MOTION = (
     ("half_wheelbase", 110.0, 10.0, 1000.0, "mm", "lx (mirror of the chassis')"),
     ("half_track", 130.0, 10.0, 1000.0, "mm", "ly (mirror of the chassis')"),
     ("wheel_max", 21.0, 1.0, 200.0, "rad/s", "wheel speed at duty 1 (mirror of the chassis')"),
+    ("deadband", 0.02, 0.0, 0.5, "duty", "a wheel asked less than this x wheel_max is not driven (mirror)"),
     ("wheel_frac", 0.8, 0.1, 1.0, "", "share of wheel_max the plan may use (the rest is feedback's)"),
     ("accel_frac", 0.6, 0.05, 1.0, "", "share of the chassis ramp (accel_lin, accel_ang) the plan uses"),
     ("v_max", 1000.0, 10.0, 5000.0, "mm/s", "planned linear speed cap (a request may ask less)"),
@@ -162,13 +163,8 @@ MOTION = (
     # Longer than the fusion horizon (cam_delay + horizon_margin, 0.25 s): a camera pose of the robot
     # standing at the target is fused before the arrival is declared (0.15 s left yaw 0.6 deg off).
     ("settle_s", 0.35, 0.0, 5.0, "s", "arrived: both tolerances held this long"),
-    ("crawl_mm", 12.0, 0.0, 200.0, "mm", "final approach: the last this far is driven at crawl_v"),
-    ("crawl_v", 40.0, 1.0, 500.0, "mm/s", "final approach: speed over the last crawl_mm"),
     ("still_mm", 0.5, 0.01, 50.0, "mm", "arrived: the estimated position moved at most this over settle_s"),
     ("still_rad", 0.002, 0.0001, 0.5, "rad", "arrived: the estimated yaw moved at most this over settle_s"),
-    # The fusion horizon (cam_delay + horizon_margin) plus a frame: by then the estimate has fused a
-    # camera pose of the robot standing where it stopped.
-    ("confirm_s", 0.3, 0.0, 5.0, "s", "final approach: after a stop, no new creep for this long"),
     ("margin_mm", 180.0, 0.0, 1000.0, "mm", "targets this close to the table edge are refused (robot size)"),
     ("table_x", 3000.0, 100.0, 20000.0, "mm", "table length along x"),
     ("table_y", 2000.0, 100.0, 20000.0, "mm", "table width along y"),
