@@ -298,7 +298,10 @@ class Controller:
             if dist <= ms.pos_tol and abs(eth) <= ms.yaw_tol:
                 if m["since"] is None:
                     m["since"] = t
-                if t - m["since"] >= ms.settle_s and self._settled(win, pose):
+                held = t - m["since"]
+                # The estimate settles, or the hold lasts three windows: a robot standing inside the
+                # tolerance whose estimate keeps moving (creeps within the band) is not held forever.
+                if held >= ms.settle_s and (self._settled(win, pose) or held >= 3.0 * ms.settle_s):
                     self.finish(t, pose, "arrived")
                     return self._send((0.0, 0.0, 0.0), dt)
             else:

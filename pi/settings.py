@@ -141,7 +141,6 @@ MOTION = (
     ("half_wheelbase", 110.0, 10.0, 1000.0, "mm", "lx (mirror of the chassis')"),
     ("half_track", 130.0, 10.0, 1000.0, "mm", "ly (mirror of the chassis')"),
     ("wheel_max", 21.0, 1.0, 200.0, "rad/s", "wheel speed at duty 1 (mirror of the chassis')"),
-    ("deadband", 0.02, 0.0, 0.5, "duty", "a wheel asked less than this x wheel_max is not driven (mirror)"),
     ("wheel_frac", 0.8, 0.1, 1.0, "", "share of wheel_max the plan may use (the rest is feedback's)"),
     ("accel_frac", 0.6, 0.05, 1.0, "", "share of the chassis ramp (accel_lin, accel_ang) the plan uses"),
     ("v_max", 1000.0, 10.0, 5000.0, "mm/s", "planned linear speed cap (a request may ask less)"),

@@ -73,23 +73,6 @@ def read_key(path):
         raise SettingsError("[supervisor] hmac_key_file: %s" % e) from None
 
 
-def wheels_step(twist, wheels, dt, ms, motor_lag_s, brake_lag_s):
-    """Wheel speeds (rad/s; FL, FR, RL, RR) after dt (s) of the chassis driving twist (body, mm/s,
-    rad/s), from wheels: each follows with a first-order lag. A wheel asked less than the dead band
-    (ms.deadband x wheel_max) gets no duty: both bridge inputs low, its motor is shorted and stops
-    faster (brake_lag_s) than a driven one follows its duty (motor_lag_s)."""
-    band = ms.deadband * ms.wheel_max
-    out = []
-    for w, e in zip(
-        mecanum.inverse(*twist, ms.wheel_radius, ms.half_wheelbase, ms.half_track), wheels
-    ):
-        lag = motor_lag_s
-        if abs(w) <= band:
-            w, lag = 0.0, brake_lag_s
-        out.append(e + (w - e) * (1.0 if lag <= 0 else 1.0 - math.exp(-dt / lag)))
-    return out
-
-
 class Supervisor:
     """cfg: the parsed TOML (dict of sections). clock: seconds, monotonic."""
 
@@ -145,7 +128,6 @@ class Supervisor:
         self.target_t = -1e9
         self.ramped = (0.0, 0.0, 0.0)
         self.expected = (0.0, 0.0, 0.0)  # the twist the wheels are expected to have now
-        self.wheels = [0.0] * 4  # the wheel speeds behind it (rad/s; FL, FR, RL, RR)
         self.pose = None
         self.last_imu = None
         self.last_cam = None  # arrival (s) of the newest accepted pose of our marker
@@ -371,18 +353,17 @@ class Supervisor:
             self.ramped = mecanum.drive_step(self.ramped, (vx, vy, wz), s.accel_lin, s.accel_ang,
                                              dt, ms.wheel_radius, ms.half_wheelbase, ms.half_track,
                                              ms.wheel_max)  # fmt: skip
-            self.wheels = wheels_step(
-                self.ramped, self.wheels, dt, ms, s.motor_lag_s, s.brake_lag_s
-            )
-            self.expected = mecanum.forward(self.wheels, ms.wheel_radius, ms.half_wheelbase,
-                                            ms.half_track)  # fmt: skip
+            # Driving nothing, the chassis leaves both bridge inputs low: the motors are shorted and
+            # stop faster (brake_lag_s) than they follow a duty (motor_lag_s).
+            lag = s.brake_lag_s if self.ramped == (0.0, 0.0, 0.0) else s.motor_lag_s
+            k = 1.0 if lag <= 0 else 1.0 - math.exp(-dt / lag)
+            self.expected = tuple(e + (r - e) * k for e, r in zip(self.expected, self.ramped))
             if (
                 self.ramped == (0.0, 0.0, 0.0)
                 and math.hypot(*self.expected[:2]) < 1.0
                 and abs(self.expected[2]) < 0.005
             ):
                 self.expected = (0.0, 0.0, 0.0)  # settled: standstill can be declared
-                self.wheels = [0.0] * 4
             if self.chassis.up:
                 feed(self.filter, "cmd", (now,) + tuple(now_twist), self.log)
             self._motion_events()  # motion (issue 16)

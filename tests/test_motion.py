@@ -11,7 +11,6 @@ from firmware.chassis_esp32 import chassis_settings
 from firmware.chassis_esp32.motors import duty_to_u16
 from pi import motion, motion_api
 from pi.settings import SUPERVISOR, motion_settings
-from pi.supervisor import wheels_step
 from portable import mecanum
 
 MS = motion_settings()
@@ -38,7 +37,7 @@ def _sampled(p, dt=0.002):
 
 def test_the_mirrored_chassis_settings_match_the_chassis_defaults():
     chassis = {row[0]: row[1] for row in chassis_settings.TABLE}
-    for k in ("wheel_radius", "half_wheelbase", "half_track", "wheel_max", "deadband"):
+    for k in ("wheel_radius", "half_wheelbase", "half_track", "wheel_max"):
         assert getattr(MS, k) == chassis[k], k
     assert (A_LIN, A_ANG) == (chassis["accel_lin"], chassis["accel_ang"])
 
@@ -266,62 +265,15 @@ def test_arrival_waits_for_the_estimate_to_stop_moving_and_counts_from_entering_
     assert c.last["time_s"] <= 0.02  # since it entered the tolerance, not since it stopped moving
 
 
-def _chassis_and_wheels(cmds):
-    """The chassis' drive (its ramp at loop_hz), duty mapping (firmware motors.py) and DC motors
-    (sim/world.py: static friction, lag, shorted braking) at 1 kHz under commands held 20 ms each;
-    returns the displacement (mm, body frame) of each 20 ms."""
-    from sim import world
+def test_an_estimate_that_never_settles_inside_the_tolerance_still_arrives_after_three_windows():
+    c = motion.Controller(MS, A_LIN, A_ANG)
+    goal = (1000.0, 800.0, 0.0)
+    c.start(0.0, goal, _goal(*goal))
 
-    loop_dt = 1.0 / CS["loop_hz"]
-    out, w, moves, due = (0.0, 0.0, 0.0), [0.0] * 4, [], 0.0
-    for c in cmds:
-        step = np.zeros(2)
-        for k in range(20):
-            if k * 0.001 + 1e-9 >= due:
-                out = mecanum.drive_step(out, c, A_LIN, A_ANG, loop_dt, *GEO, MS.wheel_max)
-                due = k * 0.001 + loop_dt
-            for i, wi in enumerate(mecanum.inverse(*out, *GEO)):
-                sign, u16 = duty_to_u16(wi / MS.wheel_max, CS["deadband"], CS["min_duty"])
-                level = sign * u16 / 65535.0
-                target = world.wheel_speed(level, CS["min_duty"], MS.wheel_max)
-                tau = world.BRAKE_TAU_S if level == 0.0 else world.TAU_S
-                w[i] += (target - w[i]) * min(1.0, 0.001 / tau)
-            step += np.array(mecanum.forward(w, *GEO)[:2]) * 0.001
-        due -= 0.02
-        moves.append(step)
-    return np.array(moves)
+    def pose(t):  # wandering 1.4 mm back and forth inside pos_tol, never still for a window
+        return (goal[0] + 0.7 * MS.pos_tol * math.sin(2 * math.pi * t / 0.2), goal[1], 0.0)
 
-
-def _mirror(cmds, ms):
-    """The supervisor's mirror of the same (pi.supervisor.wheels_step at cmd_hz): the displacement of
-    each 20 ms, from the wheels' twist at its ends (trapezoid)."""
-    ramped, wheels, prev, moves = (0.0, 0.0, 0.0), [0.0] * 4, np.zeros(2), []
-    for c in cmds:
-        ramped = mecanum.drive_step(ramped, c, A_LIN, A_ANG, 0.02, *GEO, ms.wheel_max)
-        wheels = wheels_step(ramped, wheels, 0.02, ms, SUP["motor_lag_s"], SUP["brake_lag_s"])
-        now = np.array(mecanum.forward(wheels, *GEO)[:2])
-        moves.append(0.5 * (prev + now) * 0.02)
-        prev = now
-    return np.array(moves)
-
-
-def test_the_supervisors_wheel_mirror_knows_the_dead_band_of_the_final_creeps():
-    # Final-approach creeps: one to three 20 ms commands of 10-45 mm/s, then standing. The chassis
-    # drives no wheel asked less than its dead band (and brakes it), also on the ramps up and down.
-    rng = np.random.default_rng(17)
-    worst = {}
-    for band in (MS.deadband, 0.0):
-        ms = motion_settings({"deadband": band})
-        errs = []
-        for _ in range(30):
-            a, v, n = rng.uniform(-math.pi, math.pi), rng.uniform(10, 45), int(rng.integers(1, 4))
-            cmds = [(v * math.cos(a), v * math.sin(a), 0.0)] * n + [(0.0, 0.0, 0.0)] * 12
-            true = _chassis_and_wheels(cmds).sum(axis=0)
-            asked = v * n * 0.02  # mm: the displacement the commands ask
-            errs.append(np.linalg.norm(_mirror(cmds, ms).sum(axis=0) - true) / asked)
-        worst[band] = max(errs)
-    # Errors as a share of the displacement asked. With the dead band: the mirror's 20 ms steps
-    # against the chassis' own loop (0.12 measured); blind to it, a creep whose wheels the chassis
-    # never drove looks real (0.64).
-    assert worst[MS.deadband] <= 0.2
-    assert worst[0.0] >= 0.4
+    _hold_at(c, 0.0, 3.0 * MS.settle_s - 0.04, pose)
+    assert c.last is None
+    _hold_at(c, 3.0 * MS.settle_s - 0.04, 3.0 * MS.settle_s + 0.1, pose)
+    assert c.last["state"] == "arrived" and c.last["time_s"] <= 0.02
