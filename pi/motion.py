@@ -234,7 +234,8 @@ class Controller:
         mid = self._next_id
         self._next_id += 1
         self.active = {"id": mid, "kind": goal["kind"], "plan": p, "t0": t, "timeout": timeout,
-                       "since": None, "phase": "moving", "lim": lim, "window": []}  # fmt: skip
+                       "since": None, "phase": "moving", "lim": lim, "window": [],
+                       "first_in": None}  # fmt: skip
         self.events.append({"event": "motion", "id": mid, "state": "started", "kind": goal["kind"],
                             "profile_time_s": p.duration, "target": self._target(p)})  # fmt: skip
         return mid
@@ -298,10 +299,13 @@ class Controller:
             if dist <= ms.pos_tol and abs(eth) <= ms.yaw_tol:
                 if m["since"] is None:
                     m["since"] = t
-                held = t - m["since"]
-                # The estimate settles, or the hold lasts three windows: a robot standing inside the
-                # tolerance whose estimate keeps moving (creeps within the band) is not held forever.
-                if held >= ms.settle_s and (self._settled(win, pose) or held >= 3.0 * ms.settle_s):
+                if m["first_in"] is None:
+                    m["first_in"] = t
+                # The estimate settles, or settle_max_s has passed since the robot first came inside
+                # the tolerance: one whose estimate keeps moving (creeps within the band, in and out
+                # of it) is not held forever; the tolerance alone then decides, as it did before.
+                late = t - m["first_in"] >= ms.settle_max_s
+                if t - m["since"] >= ms.settle_s and (late or self._settled(win, pose)):
                     self.finish(t, pose, "arrived")
                     return self._send((0.0, 0.0, 0.0), dt)
             else:

@@ -265,7 +265,7 @@ def test_arrival_waits_for_the_estimate_to_stop_moving_and_counts_from_entering_
     assert c.last["time_s"] <= 0.02  # since it entered the tolerance, not since it stopped moving
 
 
-def test_an_estimate_that_never_settles_inside_the_tolerance_still_arrives_after_three_windows():
+def test_an_estimate_that_never_settles_inside_the_tolerance_still_arrives_after_settle_max_s():
     c = motion.Controller(MS, A_LIN, A_ANG)
     goal = (1000.0, 800.0, 0.0)
     c.start(0.0, goal, _goal(*goal))
@@ -273,7 +273,7 @@ def test_an_estimate_that_never_settles_inside_the_tolerance_still_arrives_after
     def pose(t):  # wandering 1.4 mm back and forth inside pos_tol, never still for a window
         return (goal[0] + 0.7 * MS.pos_tol * math.sin(2 * math.pi * t / 0.2), goal[1], 0.0)
 
-    _hold_at(c, 0.0, 3.0 * MS.settle_s - 0.04, pose)
+    _hold_at(c, 0.0, MS.settle_max_s - 0.04, pose)
     assert c.last is None
-    _hold_at(c, 3.0 * MS.settle_s - 0.04, 3.0 * MS.settle_s + 0.1, pose)
+    _hold_at(c, MS.settle_max_s - 0.04, MS.settle_max_s + 0.1, pose)
     assert c.last["state"] == "arrived" and c.last["time_s"] <= 0.02
