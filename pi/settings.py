@@ -163,8 +163,8 @@ MOTION = (
     # standing at the target is fused before the arrival is declared (0.15 s left yaw 0.6 deg off).
     ("settle_s", 0.35, 0.0, 5.0, "s", "arrived: both tolerances held this long"),
     ("still_mm", 0.5, 0.01, 50.0, "mm", "arrived: the estimated position moved at most this over settle_s"),
-    ("settle_max_s", 2.0, 0.0, 60.0, "s", "arrived: this long after first in both tolerances, moving or not"),
     ("still_rad", 0.002, 0.0001, 0.5, "rad", "arrived: the estimated yaw moved at most this over settle_s"),
+    ("settle_max_s", 2.0, 0.0, 60.0, "s", "arrived: this long after first in both tolerances, moving or not"),
     ("margin_mm", 180.0, 0.0, 1000.0, "mm", "targets this close to the table edge are refused (robot size)"),
     ("table_x", 3000.0, 100.0, 20000.0, "mm", "table length along x"),
     ("table_y", 2000.0, 100.0, 20000.0, "mm", "table width along y"),

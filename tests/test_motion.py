@@ -238,13 +238,11 @@ def test_goto_segments_of_the_ideal_stream_generator_run_the_controller_closed_l
 
 
 def _hold_at(c, t0, t1, pose, dt=0.02):
-    """Feed the controller the estimated pose (x, y, theta) from t0 to t1 s; the twists it sent."""
-    out = []
+    """Feed the controller the estimated pose(t) (x, y, theta) from t0 to t1 s, at cmd_hz."""
     for k in range(int(round((t1 - t0) / dt))):
-        out.append(c.update(t0 + k * dt, pose(t0 + k * dt), dt))
+        c.update(t0 + k * dt, pose(t0 + k * dt), dt)
         if c.active is None:
             break
-    return out
 
 
 def test_arrival_waits_for_the_estimate_to_stop_moving_and_counts_from_entering_the_tolerance():
