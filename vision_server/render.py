@@ -2,8 +2,11 @@
 
 For tests and the simulator: a calibrated lens (pinhole with distortion, or fisheye) at a camera pose
 looks at the table; every output pixel's ray is intersected with the table plane and with each
-robot's marker plane, so perspective, parallax and lens distortion are exact; then blur, noise and
-JPEG compression as a phone stream would add them.
+robot's marker plane, so perspective, parallax and lens distortion are exact. A sensor pixel
+integrates the light over its area: the table and the marker plates are sampled at SUPERSAMPLE x
+SUPERSAMPLE points a pixel and averaged (sampling each pixel's centre alone puts every edge on a pixel
+boundary: a marker's corners came out up to 0.8 px off, its yaw 2 degrees, docs/notes-i16y.md). Then
+blur, noise and JPEG compression as a phone stream would add them.
 """
 
 import copy
@@ -16,6 +19,19 @@ from vision_server.geometry import CameraPose
 
 _TABLE_PX_MM = 0.5  # table texture resolution (mm per texture pixel)
 _PLATE_PX_MM = 0.25
+SUPERSAMPLE = 4  # samples a pixel along each axis, table and marker plates (area sampling)
+
+
+def _offsets(n):
+    """Sub-pixel sample offsets (px) of an n x n grid over a pixel centred on 0: (dx, dy) pairs."""
+    f = (np.arange(n) + 0.5) / n - 0.5
+    return [(float(dx), float(dy)) for dy in f for dx in f]
+
+
+def _ray_steps(rays):
+    """Per pixel, the change of its ray (table frame) per pixel along x and along y: (du, dv), each
+    shaped like rays (h, w, 3); a sub-pixel sample's ray is rays + dx * du + dy * dv."""
+    return np.gradient(rays, axis=1), np.gradient(rays, axis=0)
 
 
 def look_at(position, target, up_hint=(0.0, 1.0, 0.0)):
@@ -32,6 +48,12 @@ def look_at(position, target, up_hint=(0.0, 1.0, 0.0)):
     R = np.vstack([x, y, z])
     rvec, _ = cv2.Rodrigues(R)
     return CameraPose(rvec.ravel(), -R @ pos)
+
+
+def _turned(r, c, s):
+    """Table-frame vectors r (..., 3) in a frame turned by the angle of cosine c and sine s (scalars
+    or arrays that broadcast): a tuple of its x, y, z arrays."""
+    return (c * r[..., 0] + s * r[..., 1], -s * r[..., 0] + c * r[..., 1], r[..., 2])
 
 
 def _marker_image(dictionary, mid, side_px, border_px):
@@ -125,6 +147,7 @@ class Renderer:
         r = copy.copy(self)
         r.field = field
         r._table = r._table_texture(table_grey)
+        r._map_table()
         r._plates = {}
         return r
 
@@ -175,17 +198,30 @@ class Renderer:
         )
 
     def _map_table(self):
+        """The table as this camera sees it (uint8), each pixel the mean of SUPERSAMPLE^2 samples
+        over its area: the table is fixed, so this is done once per camera pose and texture. A
+        sample's texture position is its pixel centre's moved along the local texture steps."""
         c, d = self._centre, self._rays
         with np.errstate(divide="ignore", invalid="ignore"):
             lam = (0.0 - c[2]) / d[..., 2]
-        x = c[0] + lam * d[..., 0]
-        y = c[1] + lam * d[..., 1]
         bad = ~(lam > 0)
-        mx = (x / _TABLE_PX_MM - 0.5).astype(np.float32)
-        my = ((self.field.size_mm[1] - y) / _TABLE_PX_MM - 0.5).astype(np.float32)
-        mx[bad] = -1e6
-        my[bad] = -1e6
-        self._tmx, self._tmy = mx, my
+        mx = (c[0] + lam * d[..., 0]) / _TABLE_PX_MM - 0.5
+        my = (self.field.size_mm[1] - (c[1] + lam * d[..., 1])) / _TABLE_PX_MM - 0.5
+        mx[bad] = my[bad] = -1e6
+        mx, my = mx.astype(np.float32), my.astype(np.float32)
+        # Texture steps a pixel (texels); none across the horizon (rays that miss the table).
+        (mxu, mxv), (myu, myv) = [
+            [
+                np.where(np.abs(g) < 1e3, g, 0).astype(np.float32)
+                for g in np.gradient(a, axis=(1, 0))
+            ]
+            for a in (mx, my)
+        ]
+        acc = np.zeros(mx.shape, np.float32)
+        for ox, oy in _offsets(SUPERSAMPLE):
+            sx, sy = mx + (ox * mxu + oy * mxv), my + (ox * myu + oy * myv)
+            acc += cv2.remap(self._table, sx, sy, cv2.INTER_LINEAR, borderValue=25)
+        self._table_img = np.clip(acc / SUPERSAMPLE**2 + 0.5, 0, 255).astype(np.uint8)
 
     def _plate(self, mid, marker_size, plate_mm):
         key = (mid, marker_size, plate_mm)
@@ -208,7 +244,7 @@ class Renderer:
         rolling shutter of rolling_shutter_s (top to bottom row, s; 0 = global); gain: exposure
         factor on every grey level; blur_px: Gaussian sigma; noise: sigma in grey levels;
         jpeg_quality: 0 = none."""
-        img = cv2.remap(self._table, self._tmx, self._tmy, cv2.INTER_LINEAR, borderValue=25)
+        img = self._table_img.copy()
         for mid, x, y, yaw, height in robots:
             self._draw_plate(img, mid, x, y, yaw, height, plate_mm)
         c = self._centre
@@ -247,18 +283,42 @@ class Renderer:
         if x1 <= x0 or y1 <= y0:
             return
         d = self._rays[y0:y1, x0:x1]
+        du, dv = self._steps(x0, y0, x1, y1)
         cz = self._centre
-        lam = (height - cz[2]) / d[..., 2]
-        px = cz[0] + lam * d[..., 0] - x
-        py = cz[1] + lam * d[..., 1] - y
-        lx = c * px + s * py  # into the plate's frame
-        ly = -s * px + c * py
-        mx = ((lx + half) / _PLATE_PX_MM - 0.5).astype(np.float32)
-        my = ((half - ly) / _PLATE_PX_MM - 0.5).astype(np.float32)
-        inside = (lam > 0) & (np.abs(lx) < half) & (np.abs(ly) < half)
-        patch = cv2.remap(plate, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        region = img[y0:y1, x0:x1]
-        region[inside] = patch[inside]
+        ox, oy = cz[0] - x, cz[1] - y  # the camera centre and the rays in the plate's frame
+        o = (c * ox + s * oy, -s * ox + c * oy, cz[2])
+        loc = [_turned(r, c, s) for r in (d, du, dv)]
+        cover, col = self._plate_samples(plate, half, height, o, *loc)
+        region = img[y0:y1, x0:x1].astype(np.float32)
+        img[y0:y1, x0:x1] = np.clip(region * (1.0 - cover) + col + 0.5, 0, 255).astype(np.uint8)
+
+    def _steps(self, x0, y0, x1, y1):
+        """_ray_steps of the pixels [y0:y1, x0:x1], differenced with their neighbours in the frame."""
+        h, w = self._rays.shape[:2]
+        a0, b0, a1, b1 = max(x0 - 1, 0), max(y0 - 1, 0), min(x1 + 1, w), min(y1 + 1, h)
+        du, dv = _ray_steps(self._rays[b0:b1, a0:a1])
+        return du[y0 - b0 : y1 - b0, x0 - a0 : x1 - a0], dv[y0 - b0 : y1 - b0, x0 - a0 : x1 - a0]
+
+    @staticmethod
+    def _plate_samples(plate, half, z, o, d, du, dv):
+        """Coverage (0-1) and coverage-weighted grey of a plate image (half side half mm, centred on
+        the origin of a local frame, at height z mm there) over each pixel: SUPERSAMPLE^2 rays a
+        pixel from o (camera centre, local frame, mm) along d + dx du + dy dv (local frame)."""
+        cover = np.zeros(d[0].shape, np.float32)
+        grey = np.zeros(d[0].shape, np.float32)
+        for ox, oy in _offsets(SUPERSAMPLE):
+            dx, dy, dz = (d[k] + ox * du[k] + oy * dv[k] for k in range(3))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = (z - o[2]) / dz
+            lx, ly = o[0] + t * dx, o[1] + t * dy
+            inside = (t > 0) & (np.abs(lx) < half) & (np.abs(ly) < half)
+            mx = np.where(inside, (lx + half) / _PLATE_PX_MM - 0.5, 0).astype(np.float32)
+            my = np.where(inside, (half - ly) / _PLATE_PX_MM - 0.5, 0).astype(np.float32)
+            patch = cv2.remap(plate, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            cover += inside
+            grey += np.where(inside, patch, 0)
+        n = float(SUPERSAMPLE * SUPERSAMPLE)
+        return cover / n, grey / n
 
     def _body_bbox(self, b, pad_mm, plate_mm):
         """Pixel box (x0, y0, x1, y1) holding body b with pad_mm around it, or None off-frame."""
@@ -296,7 +356,7 @@ class Renderer:
         ox, oy = cz[0] - bx, cz[1] - by
         # Camera centre and rays in the robot's frame (per row, for the rolling shutter).
         o = (cs * ox + sn * oy, -sn * ox + cs * oy, np.full_like(ox, cz[2] - b.z))
-        dl = (cs * d[..., 0] + sn * d[..., 1], -sn * d[..., 0] + cs * d[..., 1], d[..., 2])
+        dl = _turned(d, cs, sn)
         length, width = b.footprint
         hb = b.body_height
         lo, hi = np.array([-length / 2, -width / 2, 0.0]), np.array([length / 2, width / 2, hb])
@@ -306,29 +366,23 @@ class Renderer:
             t_mast, ax_mast = _slab(o, dl, np.array([-m, -m, hb]), np.array([m, m, b.height]))
         else:
             t_mast, ax_mast = np.full(t_box.shape, np.inf), ax_box
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_pl = (b.height - o[2]) / dl[2]
-        lx = o[0] + t_pl * dl[0]
-        ly = o[1] + t_pl * dl[1]
-        half = plate_mm / 2.0
-        t_pl = np.where((t_pl > 0) & (np.abs(lx) < half) & (np.abs(ly) < half), t_pl, np.inf)
         top, side_x, side_y = b.grey
         shade = np.array([side_x, side_y, top], np.float32)  # by the axis of the face hit
+        # Box and mast at each pixel's centre (their outlines only hide what lies behind them)...
         col = np.zeros(t_box.shape, np.float32)
-        best = np.minimum(np.minimum(t_box, t_mast), t_pl)
+        best = np.minimum(t_box, t_mast)
         hit = np.isfinite(best)
         sel = hit & (t_box <= best)
         col[sel] = shade[ax_box[sel]]
         sel = hit & (t_mast <= best) & (t_box > best)
         col[sel] = 0.8 * shade[ax_mast[sel]]
-        sel = hit & (t_pl <= best)
-        if np.any(sel):
-            plate = self._plate(b.mid, self.field.robot(b.mid).size, plate_mm)
-            mx = np.where(sel, (lx + half) / _PLATE_PX_MM - 0.5, 0).astype(np.float32)
-            my = np.where(sel, (half - ly) / _PLATE_PX_MM - 0.5, 0).astype(np.float32)
-            patch = cv2.remap(plate, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            col[sel] = patch[sel]
-        alpha = hit.astype(np.float32)
+        # ... the plate on top of them over each pixel's area (the marker's edges are measured).
+        plate = self._plate(b.mid, self.field.robot(b.mid).size, plate_mm)
+        du, dv = self._steps(x0, y0, x1, y1)
+        loc = [_turned(r, cs, sn) for r in (du, dv)]
+        cover, grey = self._plate_samples(plate, plate_mm / 2.0, b.height, o, dl, *loc)
+        alpha = (cover + (1.0 - cover) * hit).astype(np.float32)
+        col = (grey + (1.0 - cover) * hit * col) / np.maximum(alpha, 1e-6)
         if exposure_s > 0:
             # The marker's image velocity times the exposure time: a line kernel along it.
             zm = b.z + b.height
