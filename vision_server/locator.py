@@ -12,10 +12,15 @@ import time
 import cv2
 import numpy as np
 
+from vision_server import corners as edge_corners
 from vision_server import geometry as G
 from vision_server.detect import Detector
 
 CORNER_NOISE_PX = G.CORNER_NOISE_PX  # corner localisation noise assumed for the sigma of a pose
+# How marker corners are measured: "edges" (lines fitted to the black border's sides, intersected:
+# vision_server/corners.py) or "opencv" (the detector's sub-pixel corners alone: 0.6 px and 1-2 degrees
+# of yaw off on small far markers, docs/notes-i16y.md).
+CORNER_METHODS = ("edges", "opencv")
 _COV_REUSE_MM = 100.0  # the camera's effect on a robot is recomputed when it moved this far
 _FUTILE_SKIP = 5  # full searches without the plain detector after it found none of the missing
 ODD_FRAMES = 30  # a table marker seen off its average this many frames in a row: average it anew
@@ -90,7 +95,12 @@ class Locator:
     """process(gray, t) -> Result. field: field.Field; calib: lens.Calibration."""
 
     def __init__(self, field, calib, params="tuned", recheck_every=30, full_every=10, moved_px=3.0,
-                 max_speed=3000.0, roi_margin_mm=60.0, table_check=True):  # fmt: skip
+                 max_speed=3000.0, roi_margin_mm=60.0, table_check=True, corners="edges"):  # fmt: skip
+        if corners not in CORNER_METHODS:
+            raise ValueError(
+                "corners must be one of %s, not %r" % (", ".join(CORNER_METHODS), corners)
+            )
+        self.corner_method = corners
         self.field = field
         self.calib = calib
         self.detector = cv2.aruco.ArucoDetector(field.dictionary, detector_parameters(params))
@@ -108,7 +118,8 @@ class Locator:
         self.frames = 0
         self.camera_moves = 0
         self.counts = {"full": 0, "roi": 0, "gated": 0, "no_camera": 0, "fallback": 0,
-                       "kept_strong": 0, "table_moved": 0, "odd_markers": 0}  # fmt: skip
+                       "kept_strong": 0, "table_moved": 0, "odd_markers": 0,
+                       "edge_fallback": 0}  # fmt: skip
         self._futile = (frozenset(), 0)  # markers the plain detector missed too, searches since
         self._cam_cov = {}  # robot id -> (x, y, 2x2 covariance mm^2 the camera pose adds there)
 
@@ -302,7 +313,18 @@ class Locator:
             self._futile = (missing, 0) if not missing & set(ids) else (frozenset(), 0)
         else:
             self._futile = (futile, since + 1)
-        return list(corners), ids
+        return [self._refine(gray, c) for c in corners], ids
+
+    def _refine(self, gray, c):
+        """A detection's corners (1, 4, 2) float32, measured from its edges (corner_method "edges");
+        the detector's own where the edges cannot be (counted as edge_fallback)."""
+        if self.corner_method != "edges":
+            return c
+        out, ok = edge_corners.refine(gray, c, self.field.dictionary.markerSize, self.calib)
+        if not ok:
+            self.counts["edge_fallback"] += 1
+            return c
+        return out.reshape(1, 4, 2).astype(np.float32)
 
     def _detect_roi(self, gray, mid, tr, t):
         r = self.field.robot(mid)
@@ -324,7 +346,8 @@ class Locator:
             return None
         for c, i in zip(corners, ids.ravel()):
             if int(i) == mid:
-                return mid, c.reshape(4, 2) + np.array([x0, y0], dtype=np.float32)
+                c = c.reshape(1, 4, 2) + np.array([x0, y0], dtype=np.float32)
+                return mid, self._refine(gray, c).reshape(4, 2)
         return None
 
     def _robot(self, mid, c, t, res):

@@ -126,9 +126,12 @@ def motion_kernel(dx_px, dy_px):
 
 
 class Renderer:
-    """Frames of field (vision_server.field.Field) through calib (lens.Calibration) from camera."""
+    """Frames of field (vision_server.field.Field) through calib (lens.Calibration) from camera;
+    supersample: samples a pixel along each axis for the table and the plates (1: the pixel's centre
+    alone, as before area sampling)."""
 
-    def __init__(self, field, calib, camera, table_grey=120):
+    def __init__(self, field, calib, camera, table_grey=120, supersample=SUPERSAMPLE):
+        self.supersample = max(1, int(supersample))
         self.field = field
         self.calib = calib
         self.camera = camera
@@ -218,10 +221,10 @@ class Renderer:
             for a in (mx, my)
         ]
         acc = np.zeros(mx.shape, np.float32)
-        for ox, oy in _offsets(SUPERSAMPLE):
+        for ox, oy in _offsets(self.supersample):
             sx, sy = mx + (ox * mxu + oy * mxv), my + (ox * myu + oy * myv)
             acc += cv2.remap(self._table, sx, sy, cv2.INTER_LINEAR, borderValue=25)
-        self._table_img = np.clip(acc / SUPERSAMPLE**2 + 0.5, 0, 255).astype(np.uint8)
+        self._table_img = np.clip(acc / self.supersample**2 + 0.5, 0, 255).astype(np.uint8)
 
     def _plate(self, mid, marker_size, plate_mm):
         key = (mid, marker_size, plate_mm)
@@ -299,14 +302,14 @@ class Renderer:
         du, dv = _ray_steps(self._rays[b0:b1, a0:a1])
         return du[y0 - b0 : y1 - b0, x0 - a0 : x1 - a0], dv[y0 - b0 : y1 - b0, x0 - a0 : x1 - a0]
 
-    @staticmethod
-    def _plate_samples(plate, half, z, o, d, du, dv):
+    def _plate_samples(self, plate, half, z, o, d, du, dv):
         """Coverage (0-1) and coverage-weighted grey of a plate image (half side half mm, centred on
         the origin of a local frame, at height z mm there) over each pixel: SUPERSAMPLE^2 rays a
         pixel from o (camera centre, local frame, mm) along d + dx du + dy dv (local frame)."""
+        n = self.supersample
         cover = np.zeros(d[0].shape, np.float32)
         grey = np.zeros(d[0].shape, np.float32)
-        for ox, oy in _offsets(SUPERSAMPLE):
+        for ox, oy in _offsets(n):
             dx, dy, dz = (d[k] + ox * du[k] + oy * dv[k] for k in range(3))
             with np.errstate(divide="ignore", invalid="ignore"):
                 t = (z - o[2]) / dz
@@ -317,8 +320,7 @@ class Renderer:
             patch = cv2.remap(plate, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
             cover += inside
             grey += np.where(inside, patch, 0)
-        n = float(SUPERSAMPLE * SUPERSAMPLE)
-        return cover / n, grey / n
+        return cover / float(n * n), grey / float(n * n)
 
     def _body_bbox(self, b, pad_mm, plate_mm):
         """Pixel box (x0, y0, x1, y1) holding body b with pad_mm around it, or None off-frame."""
