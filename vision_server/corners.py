@@ -24,6 +24,9 @@ MIN_CONTRAST = 20.0  # grey levels between the black border and the white margin
 # measured up to 0.6 cell off on small far markers.
 MAX_MOVE = 1.0
 ITERATIONS = 2  # fit, then fit again along the refined sides
+# Of the image along the profiles: measured (sim.camera_map), linear interpolation left 0.07 deg RMS
+# of yaw error, cubic 0.05.
+INTERPOLATION = cv2.INTER_CUBIC
 
 
 def refine(gray, corners, bits=4, calib=None):
@@ -73,7 +76,7 @@ def _edge_lines(g, c, bits, calib):
         if pts.min() < 0 or np.any(pts[..., 0] > w - 1) or np.any(pts[..., 1] > h - 1):
             return None
         prof = cv2.remap(g, pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32),
-                         cv2.INTER_LINEAR)  # fmt: skip
+                         INTERPOLATION)  # fmt: skip
         inner, outer = np.median(prof[:, 0]), np.median(prof[:, -1])
         if outer - inner < MIN_CONTRAST:
             return None

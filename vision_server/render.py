@@ -23,9 +23,12 @@ SUPERSAMPLE = 4  # samples a pixel along each axis, table and marker plates (are
 
 
 def _offsets(n):
-    """Sub-pixel sample offsets (px) of an n x n grid over a pixel centred on 0: (dx, dy) pairs."""
-    f = (np.arange(n) + 0.5) / n - 0.5
-    return [(float(dx), float(dy)) for dy in f for dx in f]
+    """n x n sub-pixel sample offsets (px) over a pixel centred on 0: (dx, dy) pairs, one in each
+    cell of an n x n grid and shifted within it so that all n^2 dx differ, and all n^2 dy (an edge
+    along a pixel row or column is then resolved to 1/n^2 px, not 1/n)."""
+    k = np.arange(n)
+    return [(float((c * n + r + 0.5) / n**2 - 0.5), float((r * n + c + 0.5) / n**2 - 0.5))
+            for r in k for c in k]  # fmt: skip
 
 
 def _ray_steps(rays):
