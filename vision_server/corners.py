@@ -37,11 +37,19 @@ def refine(gray, corners, bits=4, calib=None):
     c0 = np.asarray(corners, np.float64).reshape(4, 2)
     if not np.all(np.isfinite(c0)):
         return c0, False
-    g = gray if gray.dtype == np.float32 else gray.astype(np.float32)
     cell = float(np.mean(np.linalg.norm(np.roll(c0, -1, axis=0) - c0, axis=1))) / (bits + 2)
+    # The marker's neighbourhood only, in floats (the profiles are interpolated).
+    h, w = gray.shape[:2]
+    pad = int(np.ceil(cell * (MAX_MOVE + REACH))) + 4
+    x0, y0 = np.maximum(np.floor(c0.min(axis=0)).astype(int) - pad, 0)
+    x1, y1 = np.minimum(np.ceil(c0.max(axis=0)).astype(int) + pad + 1, (w, h))
+    if x1 - x0 < 8 or y1 - y0 < 8:
+        return c0, False
+    g = gray[y0:y1, x0:x1].astype(np.float32)
+    at = np.array([x0, y0], np.float64)
     c = c0
     for _ in range(ITERATIONS):
-        lines = _edge_lines(g, c, bits, calib)
+        lines = _edge_lines(g, c - at, bits, calib, at)
         if lines is None:
             return c0, False
         c = _meet(lines)
@@ -54,8 +62,9 @@ def refine(gray, corners, bits=4, calib=None):
     return c, True
 
 
-def _edge_lines(g, c, bits, calib):
-    """Per side k (corner k to k+1): a line (point, unit direction), or None if a side fails."""
+def _edge_lines(g, c, bits, calib, at):
+    """Per side k (corner k to k+1): a line (point, unit direction), or None if a side fails.
+    g: the image around the marker, whose pixel (0, 0) is the frame's pixel at; c: corners in g."""
     h, w = g.shape[:2]
     centre = c.mean(axis=0)
     side = np.linalg.norm(np.roll(c, -1, axis=0) - c, axis=1)
@@ -89,7 +98,7 @@ def _edge_lines(g, c, bits, calib):
         j = np.argmax(up[rows], axis=1)
         p0, p1 = p[rows, j], p[rows, j + 1]
         o = offs[j] + (-p0 / (p1 - p0)) * (offs[1] - offs[0])
-        edge = a + ts[rows, None] * along + o[:, None] * normal
+        edge = a + ts[rows, None] * along + o[:, None] * normal + at
         if calib is not None:
             edge = calib.normalized(edge)
         line = _fit(edge)
