@@ -21,7 +21,6 @@ import cv2
 import numpy as np
 
 from protocol import datagram
-from vision_server import corners as edge_corners
 from vision_server import height as H
 from vision_server.calibrate import Board, calibrate, image_paths
 from vision_server.detect import refine_parameters
@@ -87,19 +86,14 @@ def _stills(args):
 
 
 def _detections(field, calib, stills):
-    """[{id: corners (4, 2) px}] of every still: OpenCV's detector, corners from the markers' edges
-    as the Locator measures them (vision_server/corners.py; OpenCV's sub-pixel ones where the
-    edges cannot be measured)."""
+    """[{id: corners (4, 2) px}] of every still: OpenCV's detector with sub-pixel corners."""
     det = cv2.aruco.ArucoDetector(field.dictionary, refine_parameters())
-    bits = field.dictionary.markerSize
     out = []
     for _name, g in stills:
         calib.check_size(g.shape[1], g.shape[0])
         corners, ids, _ = det.detectMarkers(g)
         ids = [] if ids is None else ids.ravel().tolist()
-        out.append(
-            {int(i): edge_corners.refine(g, c, bits, calib)[0] for c, i in zip(corners, ids)}
-        )
+        out.append({int(i): c.reshape(4, 2).astype(np.float64) for c, i in zip(corners, ids)})
     return out
 
 
