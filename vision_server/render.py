@@ -341,6 +341,21 @@ class Renderer:
             return None
         return x0, y0, x1, y1
 
+    def _plate_bbox(self, b, pad_mm, plate_mm, box):
+        """Pixel box (x0, y0, x1, y1) of body b's plate with pad_mm around it, within box, or None."""
+        hl = 0.75 * plate_mm + pad_mm
+        z = b.z + b.height
+        pts = np.array([[b.x + sx * hl, b.y + sy * hl, z] for sx in (-1, 1) for sy in (-1, 1)])
+        pix = self.calib.project(pts, self.camera.rvec, self.camera.tvec)
+        if not np.all(np.isfinite(pix)):
+            return box
+        x0, y0 = np.floor(pix.min(axis=0)).astype(int) - 2
+        x1, y1 = np.ceil(pix.max(axis=0)).astype(int) + 2
+        x0, y0, x1, y1 = max(x0, box[0]), max(y0, box[1]), min(x1, box[2]), min(y1, box[3])
+        if x1 <= x0 or y1 <= y0:
+            return None
+        return int(x0), int(y0), int(x1), int(y1)
+
     def _draw_body(self, img, b, exposure_s, rolling_shutter_s, plate_mm):
         """Ray-cast body b (box, mast, plate; nearest surface wins) into img in place."""
         vx, vy, wz = b.v
@@ -383,9 +398,17 @@ class Renderer:
         col[sel] = 0.8 * shade[ax_mast[sel]]
         # ... the plate on top of them over each pixel's area (the marker's edges are measured).
         plate = self._plate(b.mid, self.field.robot(b.mid).size, plate_mm)
-        du, dv = self._steps(x0, y0, x1, y1)
-        loc = [_turned(r, cs, sn) for r in (du, dv)]
-        cover, grey = self._plate_samples(plate, plate_mm / 2.0, b.height, o, dl, *loc)
+        cover = np.zeros(t_box.shape, np.float32)
+        grey = np.zeros(t_box.shape, np.float32)
+        pb = self._plate_bbox(b, pad, plate_mm, box)
+        if pb is not None:  # the plate's own pixels only: its samples are the costly part
+            px0, py0, px1, py1 = pb
+            r, c = slice(py0 - y0, py1 - y0), slice(px0 - x0, px1 - x0)
+            du, dv = self._steps(px0, py0, px1, py1)
+            loc = [_turned(a, cs[r], sn[r]) for a in (du, dv)]
+            cover[r, c], grey[r, c] = self._plate_samples(plate, plate_mm / 2.0, b.height,
+                                                          [a[r] for a in o], [a[r, c] for a in dl],
+                                                          *loc)  # fmt: skip
         alpha = (cover + (1.0 - cover) * hit).astype(np.float32)
         col = (grey + (1.0 - cover) * hit * col) / np.maximum(alpha, 1e-6)
         if exposure_s > 0:
