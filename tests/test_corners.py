@@ -22,7 +22,7 @@ def _wrap_deg(a):
 
 def test_standing_robot_yaw_and_position_unbiased_over_the_table(mapper):
     # Issue 16: at (2390, 1391) the camera's yaw was 1.7 deg off at yaw 0, and 0.5-2.4 deg over the
-    # far half of the table (sim.camera_map, docs/notes-i16y.md): point-sampled edges in the
+    # far half of the table (sim.camera_map, docs/vision.md): point-sampled edges in the
     # renderer, and OpenCV's sub-pixel corners on small far markers. Random standing poses over the
     # table, 200 mm from its edges: the figures are RMS 0.05 deg, max 0.25, position 0.06 mm.
     rng = np.random.default_rng(16)

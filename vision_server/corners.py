@@ -5,7 +5,7 @@ OpenCV's sub-pixel corners (CORNER_REFINE_SUBPIX) look at a few pixels around ea
 window is 0.3 of a marker cell, 3 x 3 px on a 30 px marker, and a blurred corner pulls the estimate
 inside the square by an amount that depends on the corner's angle in the image. On rendered frames
 (default camera, far side of the table) that left corners 0.6 px off and the marker's yaw 1-2
-degrees off, by position and yaw (docs/notes-i16y.md). An edge is straight along the whole side:
+degrees off, by position and yaw (docs/vision.md). An edge is straight along the whole side:
 its sub-pixel position is measured across it at many points, away from the corners, and each
 corner is where two fitted edge lines meet. With a calibration the lines are fitted in undistorted
 normalised coordinates, where the straight edges of a flat marker are straight.

@@ -19,7 +19,7 @@ from vision_server.detect import Detector
 CORNER_NOISE_PX = G.CORNER_NOISE_PX  # corner localisation noise assumed for the sigma of a pose
 # How marker corners are measured: "edges" (lines fitted to the black border's sides, intersected:
 # vision_server/corners.py) or "opencv" (the detector's sub-pixel corners alone: 0.6 px and 1-2 degrees
-# of yaw off on small far markers, docs/notes-i16y.md).
+# of yaw off on small far markers, docs/vision.md).
 CORNER_METHODS = ("edges", "opencv")
 _COV_REUSE_MM = 100.0  # the camera's effect on a robot is recomputed when it moved this far
 _FUTILE_SKIP = 5  # full searches without the plain detector after it found none of the missing

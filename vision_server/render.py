@@ -5,7 +5,7 @@ looks at the table; every output pixel's ray is intersected with the table plane
 robot's marker plane, so perspective, parallax and lens distortion are exact. A sensor pixel
 integrates the light over its area: the table and the marker plates are sampled at SUPERSAMPLE x
 SUPERSAMPLE points a pixel and averaged (sampling each pixel's centre alone puts every edge on a pixel
-boundary: a marker's corners came out up to 0.8 px off, its yaw 2 degrees, docs/notes-i16y.md). Then
+boundary: a marker's corners came out up to 0.8 px off, its yaw 2 degrees, docs/vision.md). Then
 blur, noise and JPEG compression as a phone stream would add them.
 """
 
