@@ -303,6 +303,9 @@ class Ekf(Filter):
         step = 1.0 / s.ekf_hz
         buf = self._buf
         acc = self._acc
+        # The caller's present (s): a camera update below can move the horizon (a learnt delay that
+        # jumps), and t_h + the new horizon would look past the newest IMU sample, i.e. a blackout.
+        now = t_h + self.horizon
         while buf.imu_due(t_h):
             t, bx, by, yaw = buf.imu.popleft()
             self._k_ekf += 1
@@ -323,7 +326,7 @@ class Ekf(Filter):
                 self._ekf_step(t)
                 self._out.correct(self.x, self._k_ekf, self._k_in)
         # No IMU to carry the horizon (blackout): move it blind so measurements still fuse.
-        if t_h > self.t and self._imu_stale(t_h + self.horizon):
+        if t_h > self.t and self._imu_stale(now):
             if acc.dt > 0:
                 self._ekf_step(acc.t)
             self._commands_until(t_h)

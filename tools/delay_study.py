@@ -1,6 +1,7 @@
 """Camera delay learnt online: the figures of docs/results.md#camera-timing, from lockstep runs (host).
 
     python -m tools.delay_study [--out out/delay_study] [--scenarios a,b] [--filter JSON]
+    python -m tools.delay_study --seeds 1-10,14 [--filter JSON]   # tests/test_delay.py over seeds
 
 Each scenario runs once in lockstep (seeded; the run is kept in --out and reused), then the
 supervisor's log is replayed through the EKF with delay_learn 0 and 1 (the replay is the live
@@ -9,7 +10,9 @@ replay is an approximation of a live run with learning on). --filter: [filter] s
 both replays, e.g. '{"delay_walk": 0.004, "delay_step_h": 0, "delay_excite": 0}' (the old learner).
 Prints the ekf pos RMSE per shipped scenario off/on, and for tests/data/scenarios/phone_230*.json
 the moving RMSE with cam_delay 80 ms off each way, the learnt delay's error 10 s in and how soon
-after the 40 ms step the learnt delay stays within 10 ms.
+after the 40 ms step the learnt delay stays within 10 ms. --seeds: instead, the two phone tests of
+tests/test_delay.py (their scenarios, starts and check times) run with each seed, and their figures
+per run and over all: a bound a test asserts should hold on every seed, not on the shipped one alone.
 """
 
 import argparse
@@ -28,15 +31,20 @@ from sim.metrics import estimator_metrics
 DATA = os.path.join(os.path.dirname(__file__), "..", "tests", "data", "scenarios")
 
 
-def record(name, out):
-    """(scenario, truth, log path, camera delay rows (t_delivery, arrival - age - capture))."""
-    d = os.path.join(out, name)
+def record(name, out, seed=None, filt=None):
+    """(scenario, truth, log path, camera delay rows (t_delivery, arrival - age - capture)); seed and
+    filt ([filter] settings) override the scenario's."""
+    d = os.path.join(out, name if seed is None else "%s_seed%d" % (name, seed))
     pk = os.path.join(d, "run.pkl")
     if os.path.exists(pk):
         with open(pk, "rb") as f:
             return pickle.load(f)
     path = os.path.join(DATA, name + ".json")
     sc = scenario.load(path if os.path.exists(path) else name)
+    if seed is not None:
+        sc["seed"] = seed
+    if filt:
+        sc["filter"] = dict(sc.get("filter", {}), **filt)
     truth, log_path, camera, _w, _t = lockstep.run(sc, d, progress=None)
     eff = np.array([(r[7], r[7] - r[8] - r[0]) for r in camera.log if r[7] is not None])
     rec = (sc, truth, log_path, eff)
@@ -45,12 +53,15 @@ def record(name, out):
     return rec
 
 
-def replay(log_path, over):
-    """EKF estimates (t, x, y, theta) and (t, learnt delay s) on the log with these settings."""
+def replay(log_path, over, steps=None):
+    """EKF estimates (t, x, y, theta) and (t, learnt delay s) on the log with these settings; steps
+    (a list) gets the delay steps the filter declared."""
     log = read_log(log_path)
     f = models.make("ekf", dict(log.settings, **over))
     dl = []
     est = run(f, log.inputs, on_output=lambda t, pose: dl.append((t, f.delay()[0])))
+    if steps is not None:
+        steps.append(f.delay_steps)
     return np.asarray(est).reshape(-1, 4), np.array(dl)
 
 
@@ -93,6 +104,46 @@ def phone(out, over):
                 ts, cd, "+%.1f s" % ok[0] if ok else "not in 10 s", moving_rmse(truth, est)))  # fmt: skip
 
 
+# tests/test_delay.py's two phone tests: scenario, [filter] of the run, cam_delay starts, check times
+# (s; relative to the step for the step scenario).
+SEED_TESTS = (
+    ("phone_230", {"delay_learn": 1}, (0.13, 0.29), (11.0, 12.0, 13.0)),
+    ("phone_230_step", {"delay_learn": 1, "cam_time_sigma": 0.045}, (0.29, 0.17), (8.0, 9.0)),
+)
+
+
+def seeds(out, over, seed_list):
+    """The phone tests over seeds: per run the worst |learnt - true| at the check times, the moving
+    RMSE and the steps declared; then median / 90 % / worst over all runs."""
+    for name, filt, starts, checks in SEED_TESTS:
+        print("%s: worst |learnt - true| ms at %s s%s, moving RMSE mm, delay steps" % (
+            name, "/".join("%g" % c for c in checks), " after the step" if "step" in name else ""))  # fmt: skip
+        rows = []
+        for seed in seed_list:
+            sc, truth, log_path, eff = record(name, out, seed, filt)
+            t0 = sc["camera"]["latency_steps"][0][0] if sc["camera"]["latency_steps"] else 0.0
+            for cd in starts:
+                n = []
+                est, dl = replay(log_path, dict(over, **filt, cam_delay=cd), n)
+                e = max(abs(learnt_error(eff, dl, t0 + c)) for c in checks) * 1e3
+                rows.append((e, moving_rmse(truth, est), n[0]))
+                print("  seed %3d cam_delay %.2f: %5.1f ms %5.2f mm %d" % ((seed, cd) + rows[-1]),
+                      flush=True)  # fmt: skip
+        a = np.array(rows)
+        print("  %d runs: error median %.1f, 90 %% %.1f, worst %.1f ms; RMSE worst %.2f mm; steps %d-%d"
+              % (len(a), np.median(a[:, 0]), np.percentile(a[:, 0], 90), a[:, 0].max(),
+                 a[:, 1].max(), a[:, 2].min(), a[:, 2].max()))  # fmt: skip
+
+
+def seed_list(text):
+    """'1-10,14' -> [1, ..., 10, 14]."""
+    out = []
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        out.extend(range(int(a), int(b or a) + 1))
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m tools.delay_study", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
@@ -101,8 +152,14 @@ def main(argv=None):
     )
     ap.add_argument("--scenarios", help="comma-separated shipped names (default: all)")
     ap.add_argument("--filter", default="{}", help="[filter] settings as JSON (default: none)")
+    ap.add_argument(
+        "--seeds", type=seed_list, help="the phone tests over these seeds, e.g. 1-10,14"
+    )
     args = ap.parse_args(argv)
     over = json.loads(args.filter)
+    if args.seeds:
+        seeds(args.out, over, args.seeds)
+        return
     phone(args.out, over)
     names = args.scenarios.split(",") if args.scenarios else scenario.names()
     print("%-18s %9s %9s" % ("ekf pos RMSE mm", "learn 0", "learn 1"))
