@@ -238,6 +238,26 @@ def test_dictionary_override_and_ids_outside_the_dictionary(tmp_path, capsys):
         Field("DICT_4X4_50", [TableMarker(60, 0, 0, 100)], [], 70.0, 430.0, (3000, 2000))
 
 
+def test_locate_reads_corners_from_the_edges_by_default_or_from_opencv_when_asked(tmp_path, capsys):
+    base = ["locate", "--image", _real("CoordsDetection_test"), "--calib", CALIB, "--field",
+            "eurobot2023", "--robot", "134:300", "--dictionary", "DICT_4X4_250"]  # fmt: skip
+    got = {}
+    for how in ("edges", "opencv"):
+        out = tmp_path / (how + ".json")
+        assert (
+            cli(base + ["--json", str(out)] + (["--corners", how] if how != "edges" else [])) == 0
+        )
+        got[how] = json.loads(out.read_text())
+    poses = [{r["id"]: (r["x_mm"], r["y_mm"]) for r in got[h]["robots"] if r["ours"]}
+             for h in ("edges", "opencv")]  # fmt: skip
+    assert poses[0].keys() == poses[1].keys() == {134}
+    moved = math.dist(poses[0][134], poses[1][134])
+    assert 0.0 < moved < 10.0, moved  # the same robot, measured from other corners
+    with pytest.raises(SystemExit):
+        cli(base + ["--corners", "harris"])
+    assert "invalid choice: 'harris'" in capsys.readouterr().err
+
+
 # ---- rendered frames: the truth is known ----------------------------------------------------------
 
 

@@ -26,7 +26,7 @@ from vision_server.calibrate import Board, calibrate, image_paths
 from vision_server.detect import refine_parameters
 from vision_server.field import Field, FieldError, Robot
 from vision_server.lens import Calibration, CalibrationError
-from vision_server.locator import Locator
+from vision_server.locator import CORNER_METHODS, Locator
 from vision_server.output import PoseSender
 from vision_server.sources import SourceError, open_source
 from vision_server.survey import SurveyError, field_text, report, survey
@@ -194,7 +194,7 @@ def cmd_locate(args):
     img = cv2.imread(args.image, cv2.IMREAD_GRAYSCALE)
     if img is None:
         raise SourceError("cannot read image %s (missing or corrupt)" % args.image)
-    loc = Locator(field, calib)
+    loc = Locator(field, calib, corners=args.corners)
     res = loc.process(img, t=0.0)
     unknown = field.unknown(res.markers)
     out = {
@@ -242,7 +242,8 @@ def cmd_run(args):
               file=sys.stderr)  # fmt: skip
         return 2
     src = open_source(args.source, loop=args.loop)
-    loc = Locator(field, calib, recheck_every=args.recheck, full_every=args.full_every)
+    loc = Locator(field, calib, recheck_every=args.recheck, full_every=args.full_every,
+                  corners=args.corners)  # fmt: skip
     sender = PoseSender(args.send, key)
     preview = None
     if args.preview_port is not None:
@@ -458,6 +459,16 @@ def _table_args(p, field_help, robots=False):
     )
 
 
+def _corners_arg(p):
+    """--corners of the subcommands that locate robots (Locator's corner method)."""
+    p.add_argument(
+        "--corners", choices=CORNER_METHODS, default="edges",
+        help="marker corners from lines fitted to the border's edges (unbiased, ~1.8 ms a marker) "
+        "or OpenCV's sub-pixel corners (faster; 0.6 px and 1-2 deg of yaw off on small far "
+        "markers) (default edges)",
+    )  # fmt: skip
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(
         prog="python -m vision_server",
@@ -481,6 +492,7 @@ def main(argv=None):
         "--recheck", type=int, default=30, help="re-check the camera pose every N frames"
     )
     r.add_argument("--full-every", type=int, default=10, help="full-frame search every N frames")
+    _corners_arg(r)
     r.add_argument("--report-s", type=float, default=2.0, help="status line period (s)")
     r.add_argument("--duration", type=float, help="stop after this many seconds")
     r.add_argument("--loop", action="store_true", help="loop an image folder")
@@ -511,6 +523,7 @@ def main(argv=None):
     lo.add_argument("--calib", required=True, help="calibration file")
     _table_args(lo, "field file or shipped name (a survey's output)", robots=True)
     lo.add_argument("--json", help="write the result here")
+    _corners_arg(lo)
     sv = sub.add_parser(
         "survey",
         help="fit the table markers' real poses and size from stills: a field file",
