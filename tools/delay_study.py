@@ -114,25 +114,32 @@ SEED_TESTS = (
 
 def seeds(out, over, seed_list):
     """The phone tests over seeds: per run the worst |learnt - true| at the check times, the moving
-    RMSE and the steps declared; then median / 90 % / worst over all runs."""
+    RMSE, that RMSE over the same run's with the true delay fixed (delay_learn 0) and the steps
+    declared; then median / 90 % / worst over all runs."""
     for name, filt, starts, checks in SEED_TESTS:
-        print("%s: worst |learnt - true| ms at %s s%s, moving RMSE mm, delay steps" % (
+        print("%s: worst |learnt - true| ms at %s s%s, moving RMSE mm, / delay known, delay steps" % (
             name, "/".join("%g" % c for c in checks), " after the step" if "step" in name else ""))  # fmt: skip
         rows = []
         for seed in seed_list:
             sc, truth, log_path, eff = record(name, out, seed, filt)
             t0 = sc["camera"]["latency_steps"][0][0] if sc["camera"]["latency_steps"] else 0.0
+            fixed = dict(over, **filt)
+            fixed.update(delay_learn=0, cam_delay=float(np.median(eff[:, 1])))
+            est, _dl = replay(log_path, fixed)
+            known = moving_rmse(truth, est)
             for cd in starts:
                 n = []
                 est, dl = replay(log_path, dict(over, **filt, cam_delay=cd), n)
                 e = max(abs(learnt_error(eff, dl, t0 + c)) for c in checks) * 1e3
-                rows.append((e, moving_rmse(truth, est), n[0]))
-                print("  seed %3d cam_delay %.2f: %5.1f ms %5.2f mm %d" % ((seed, cd) + rows[-1]),
+                r = moving_rmse(truth, est)
+                rows.append((e, r, r / known, n[0]))
+                print("  seed %3d cam_delay %.2f: %5.1f ms %5.2f mm %4.2fx %d" % ((seed, cd) + rows[-1]),
                       flush=True)  # fmt: skip
         a = np.array(rows)
-        print("  %d runs: error median %.1f, 90 %% %.1f, worst %.1f ms; RMSE worst %.2f mm; steps %d-%d"
-              % (len(a), np.median(a[:, 0]), np.percentile(a[:, 0], 90), a[:, 0].max(),
-                 a[:, 1].max(), a[:, 2].min(), a[:, 2].max()))  # fmt: skip
+        print("  %d runs: error median %.1f, 90 %% %.1f, worst %.1f ms; RMSE worst %.2f mm, %.2f-%.2fx "
+              "(median %.2f) the delay known; steps %d-%d"
+              % (len(a), np.median(a[:, 0]), np.percentile(a[:, 0], 90), a[:, 0].max(), a[:, 1].max(),
+                 a[:, 2].min(), a[:, 2].max(), np.median(a[:, 2]), a[:, 3].min(), a[:, 3].max()))  # fmt: skip
 
 
 def seed_list(text):
