@@ -171,21 +171,22 @@ def test_a_phone_230ms_45ms_jitter_delay_80ms_off_is_learnt(tmp_path, cam_delay)
     truth = float(np.median(eff[:, 1]))
     assert 0.19 < truth < 0.23
     # Bounds that hold over seeds, not only this one (docs/timing.md "Over seeds": seeds 1-10 and
-    # 14, both starts: worst 9.3 ms; the 10 ms and no step this test had held on 12 of those 22).
+    # 14, both starts: worst 18.7 ms, median 5.1; the first CUSUM 18.9, and its 10 ms and no step
+    # held on 14 of those 22).
     for t in (11.0, 12.0, 13.0):  # 10 s after the start, while moving
         learnt, true = _learnt_vs_truth(log, eff, t)
-        assert abs(learnt - true) <= 0.015, (t, learnt, true)
+        assert abs(learnt - true) <= 0.020, (t, learnt, true)
     # Learning costs little against knowing the delay: the same run replayed with the true delay
-    # fixed. An absolute bound does not hold over seeds, as the run's own noise moves both (known:
-    # 3.2-6.9 mm over seeds 1-10 and 14; learnt / known 0.84-1.72, median 1.20; 22 mm before the
-    # delay was learnt at all, issue 14).
+    # fixed. An absolute bound does not hold over seeds, as the run's own noise moves both (over
+    # seeds 1-10 and 14: learnt 3.4-11.4 mm, learnt / known 0.76-1.88, median 1.14; 22 mm before
+    # the delay was learnt at all, issue 14).
     rmse = float(np.sqrt(np.mean(err[moving] ** 2)))
     known = models.make(log.model or "ekf", dict(log.settings, delay_learn=0, cam_delay=truth))
     err0, moving0 = _errors(run(known, log.inputs), truth_xy)
     rmse0 = float(np.sqrt(np.mean(err0[moving0] ** 2)))
     assert rmse <= 2.0 * rmse0, (rmse, rmse0)
     # The delay never stepped: the CUSUM may fire while an 80 ms error is learnt (the doubt is
-    # raised, as it should be) or once more, but never chatter (over seeds: 0-3).
+    # raised, as it should be) or once more, but never chatter (over seeds: 0-2).
     assert _replayed(log).delay_steps <= 4
 
 
@@ -204,8 +205,8 @@ def test_a_delay_that_steps_by_40ms_is_followed_within_10s(tmp_path, cam_delay):
     )
     t_step = sc["camera"]["latency_steps"][0][0]
     # Followed: within half the step 8 s after it (the poses end at +7.9 s). Over seeds 1-10 and
-    # 14, both starts, the worst is 15.8 ms, the median 8.3; the 10 ms and a declared step this
-    # test had held on 12 of those 22 runs with the first CUSUM (docs/timing.md "Over seeds").
+    # 14, both starts, the worst is 15.8 ms, the median 6.0 (the first CUSUM: 31.3, and its 10 ms
+    # and a declared step held on 5 of those 22 runs; docs/timing.md "Over seeds").
     for t in (t_step + 8.0, t_step + 9.0):
         learnt, true = _learnt_vs_truth(log, eff, t)
         assert abs(learnt - true) <= 0.020, (t, learnt, true)

@@ -123,10 +123,11 @@ def seeds(out, over, seed_list):
         for seed in seed_list:
             sc, truth, log_path, eff = record(name, out, seed, filt)
             t0 = sc["camera"]["latency_steps"][0][0] if sc["camera"]["latency_steps"] else 0.0
-            fixed = dict(over, **filt)
-            fixed.update(delay_learn=0, cam_delay=float(np.median(eff[:, 1])))
-            est, _dl = replay(log_path, fixed)
-            known = moving_rmse(truth, est)
+            known = float("nan")  # one fixed delay is the truth only where the delay never steps
+            if not sc["camera"]["latency_steps"]:
+                fixed = dict(over, **filt)
+                fixed.update(delay_learn=0, cam_delay=float(np.median(eff[:, 1])))
+                known = moving_rmse(truth, replay(log_path, fixed)[0])
             for cd in starts:
                 n = []
                 est, dl = replay(log_path, dict(over, **filt, cam_delay=cd), n)
