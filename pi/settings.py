@@ -37,7 +37,7 @@ FILTER = (
     ("cam_theta_sigma_min", 0.005, 1e-5, 1.0, "rad", "floor of the camera yaw sigma"),
     ("gate", 5.0, 1.0, 100.0, "sigma", "camera poses farther than this (Mahalanobis) are rejected"),
     ("reinit_after", 10, 1, 1000, "poses", "consecutive rejections before the filter re-initialises"),
-    ("horizon_margin", 0.1, 0.01, 1.0, "s", "fusion horizon = cam_delay + this (room for the age and jitter)"),
+    ("horizon_margin", 0.05, 0.01, 1.0, "s", "fusion horizon = cam_delay + this (room for the age and jitter)"),
     ("ekf_hz", 100.0, 10.0, 1000.0, "Hz", "covariance propagation rate (IMU samples are averaged)"),
     ("slip_frac", 0.15, 0.0, 2.0, "", "commanded-twist prior: 1-sigma as a fraction of speed"),
     ("slip_floor", 30.0, 0.1, 10000.0, "mm/s", "commanded-twist prior: 1-sigma floor"),
@@ -159,7 +159,7 @@ MOTION = (
     ("v_min", 18.0, 0.0, 200.0, "mm/s", "final approach: slowest wheel-rim speed sent (above the dead band)"),
     ("pos_tol", 2.0, 0.1, 100.0, "mm", "arrived: position error within this"),
     ("yaw_tol", 0.005, 0.0001, 0.5, "rad", "arrived: yaw error within this"),
-    # Longer than the fusion horizon (cam_delay + horizon_margin, 0.25 s): a camera pose of the robot
+    # Longer than the fusion horizon (cam_delay + horizon_margin, 0.2 s by default): a camera pose of the robot
     # standing at the target is fused before the arrival is declared (0.15 s left yaw 0.6 deg off).
     ("settle_s", 0.35, 0.0, 5.0, "s", "arrived: both tolerances held this long"),
     ("still_mm", 0.5, 0.01, 50.0, "mm", "arrived: the estimated position moved at most this over settle_s"),

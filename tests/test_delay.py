@@ -126,7 +126,7 @@ def test_delay_learning_off_keeps_cam_delay():
     d = generate([Segment(t=0.5), Segment(400, 0, 0, 2.0), Segment(t=1.0)], seed=2, cam_delay=0.2)
     f = Ekf(filter_settings({"cam_delay": 0.15, "delay_learn": 0}))
     run(f, events(d))
-    assert f.delay() == (0.15, 0.0) and abs(f.horizon - 0.25) < 1e-12
+    assert f.delay() == (0.15, 0.0) and abs(f.horizon - (0.15 + f.s.horizon_margin)) < 1e-12
 
 
 def _lockstep(name, tmp_path, **filt):
