@@ -20,6 +20,7 @@ from vision_server.geometry import CameraPose
 _TABLE_PX_MM = 0.5  # table texture resolution (mm per texture pixel)
 _PLATE_PX_MM = 0.25
 SUPERSAMPLE = 4  # samples a pixel along each axis, table and marker plates (area sampling)
+_WINDOWS = (2, 3, 4, 6, 8, 12, 16, 24, 32)  # texels: half sides of the plate's min/max filters
 
 
 def _offsets(n):
@@ -29,6 +30,13 @@ def _offsets(n):
     k = np.arange(n)
     return [(float((c * n + r + 0.5) / n**2 - 0.5), float((r * n + c + 0.5) / n**2 - 0.5))
             for r in k for c in k]  # fmt: skip
+
+
+def _pick(a, rows, cols):
+    """Values of a (a scalar, an (h, 1) per-row array or an (h, w) array) at pixels rows, cols."""
+    if np.ndim(a) == 0:
+        return a
+    return a[rows, 0] if a.shape[1] == 1 else a[rows, cols]
 
 
 def _ray_steps(rays):
@@ -147,6 +155,7 @@ class Renderer:
         self._table = self._table_texture(table_grey)
         self._map_table()
         self._plates = {}
+        self._ranges = {}  # (id of a plate, r): the plate, its min and max over r texels around
 
     def with_field(self, field, table_grey=120):
         """The same camera and lens looking at another field's table (the rays are reused)."""
@@ -155,6 +164,7 @@ class Renderer:
         r._table = r._table_texture(table_grey)
         r._map_table()
         r._plates = {}
+        r._ranges = {}
         return r
 
     def move_camera(self, camera):
@@ -308,7 +318,50 @@ class Renderer:
     def _plate_samples(self, plate, half, z, o, d, du, dv):
         """Coverage (0-1) and coverage-weighted grey of a plate image (half side half mm, centred on
         the origin of a local frame, at height z mm there) over each pixel: SUPERSAMPLE^2 rays a
-        pixel from o (camera centre, local frame, mm) along d + dx du + dy dv (local frame)."""
+        pixel from o (camera centre, local frame, mm) along d + dx du + dy dv (local frame).
+
+        Adaptive, with the result of sampling every pixel: a pixel whose samples all fall outside
+        the plate has coverage 0, one whose samples and their bilinear texels all lie on texels of
+        one grey v has coverage 1 and grey v exactly (the mean of n^2 equal values); the samples
+        are taken at the other pixels alone (the plate's outline, the marker's edges)."""
+        shape = d[0].shape
+        cover = np.zeros(shape, np.float32)
+        grey = np.zeros(shape, np.float32)
+        a0, a1, b0, b1, front = self._footprint(half, z, o, d, du, dv)
+        # a: texture columns, b: texture rows (texels) the samples fall within (all in front: the
+        # projection keeps them within the hull of the pixel's corners).
+        side = plate.shape[0]
+        eps = 0.05  # texels: the float rounding of map and corners and remap's 1/32 texel grid
+        with np.errstate(invalid="ignore"):
+            out = front & ((a1 < -0.5 - eps) | (a0 > side - 0.5 + eps) | (b1 < -0.5 - eps)
+                           | (b0 > side - 0.5 + eps))  # fmt: skip
+            inner = (
+                front & (a0 >= eps) & (a1 < side - 1 - eps) & (b0 >= eps) & (b1 < side - 1 - eps)
+            )
+        uni = np.zeros(shape, bool)
+        if inner.any():
+            # Texels read: floor(a0 - eps) .. floor(a1 + eps) + 1 (bilinear), likewise rows.
+            ia0, ia1 = np.floor(a0[inner] - eps), np.floor(a1[inner] + eps) + 1
+            ib0, ib1 = np.floor(b0[inner] - eps), np.floor(b1[inner] + eps) + 1
+            ic, jc = np.floor(0.5 * (ia0 + ia1)), np.floor(0.5 * (ib0 + ib1))
+            need = np.maximum(np.maximum(ic - ia0, ia1 - ic), np.maximum(jc - ib0, ib1 - jc))
+            r = next((k for k in _WINDOWS if k >= need.max()), _WINDOWS[-1])
+            lo, hi = self._plate_range(plate, r)
+            ic, jc = ic.astype(np.intp), jc.astype(np.intp)
+            ok = (need <= r) & (lo[jc, ic] == hi[jc, ic])
+            uni[inner] = ok
+            cover[uni] = 1.0
+            grey[uni] = lo[jc[ok], ic[ok]]
+        rest = np.flatnonzero(~(out | uni))
+        if len(rest):
+            rows, cols = np.divmod(rest, shape[1])
+            pick = [[_pick(a, rows, cols) for a in v] for v in (o, d, du, dv)]
+            c, g = self._samples(plate, half, z, *pick)
+            cover.flat[rest], grey.flat[rest] = c, g
+        return cover, grey
+
+    def _samples(self, plate, half, z, o, d, du, dv):
+        """_plate_samples of pixels given as flat arrays, every sample taken."""
         n = self.supersample
         cover = np.zeros(d[0].shape, np.float32)
         grey = np.zeros(d[0].shape, np.float32)
@@ -320,10 +373,47 @@ class Renderer:
             inside = (t > 0) & (np.abs(lx) < half) & (np.abs(ly) < half)
             mx = np.where(inside, (lx + half) / _PLATE_PX_MM - 0.5, 0).astype(np.float32)
             my = np.where(inside, (half - ly) / _PLATE_PX_MM - 0.5, 0).astype(np.float32)
-            patch = cv2.remap(plate, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            patch = cv2.remap(plate, mx[None], my[None], cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_REPLICATE)[0]  # fmt: skip
             cover += inside
             grey += np.where(inside, patch, 0)
         return cover / float(n * n), grey / float(n * n)
+
+    def _footprint(self, half, z, o, d, du, dv):
+        """The plate-texture box (texels: columns a0..a1, rows b0..b1) holding all of each pixel's
+        samples, from where the rays through the corners of their grid meet the plate plane; front:
+        all those rays meet it in front of the camera (else the box says nothing)."""
+        e = max(abs(v) for p in _offsets(self.supersample) for v in p)
+        p = [e * a for a in du]
+        q = [e * a for a in dv]
+        a0 = a1 = b0 = b1 = front = None
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for sp in (1.0, -1.0):
+                dp = [d[k] + sp * p[k] for k in range(3)]
+                for sq in (1.0, -1.0):
+                    cx, cy, cz = (dp[k] + sq * q[k] for k in range(3))
+                    t = (z - o[2]) / cz
+                    lx, ly = o[0] + t * cx, o[1] + t * cy
+                    if a0 is None:
+                        a0, a1, b0, b1, front = lx, lx.copy(), ly, ly.copy(), t > 0
+                    else:
+                        np.minimum(a0, lx, out=a0)
+                        np.maximum(a1, lx, out=a1)
+                        np.minimum(b0, ly, out=b0)
+                        np.maximum(b1, ly, out=b1)
+                        front &= t > 0
+        a0 = (a0 + half) / _PLATE_PX_MM - 0.5
+        a1 = (a1 + half) / _PLATE_PX_MM - 0.5
+        b0, b1 = (half - b1) / _PLATE_PX_MM - 0.5, (half - b0) / _PLATE_PX_MM - 0.5
+        return a0, a1, b0, b1, front
+
+    def _plate_range(self, plate, r):
+        """Min and max of plate over the (2r + 1)^2 texels centred on each texel (cached)."""
+        key = (id(plate), r)
+        if key not in self._ranges:
+            k = np.ones((2 * r + 1, 2 * r + 1), np.uint8)
+            self._ranges[key] = (plate, cv2.erode(plate, k), cv2.dilate(plate, k))
+        return self._ranges[key][1:]
 
     def _body_bbox(self, b, pad_mm, plate_mm):
         """Pixel box (x0, y0, x1, y1) holding body b with pad_mm around it, or None off-frame."""
