@@ -104,15 +104,18 @@ def _slab(o, d, lo, hi):
     near = far = axis = None
     with np.errstate(divide="ignore", invalid="ignore"):
         for k in range(3):
-            t1 = (lo[k] - o[k]) / d[k]
-            t2 = (hi[k] - o[k]) / d[k]
-            a, b = np.minimum(t1, t2), np.maximum(t1, t2)
+            t1 = np.divide(lo[k] - o[k], d[k])
+            t2 = np.divide(hi[k] - o[k], d[k])
+            a, b = np.minimum(t1, t2), np.maximum(t1, t2, out=t2)
             if near is None:
                 near, far, axis = a, b, np.zeros(a.shape, np.int8)
-            else:
-                axis = np.where(a > near, np.int8(k), axis)
-                near, far = np.maximum(near, a), np.minimum(far, b)
-    return np.where((near <= far) & (near > 0), near, np.inf), axis
+            else:  # in place: the same values as the np.where and min/max of fresh arrays
+                axis[a > near] = k
+                np.maximum(near, a, out=near)
+                np.minimum(far, b, out=far)
+        miss = ~((near <= far) & (near > 0))
+    near[miss] = np.inf
+    return near, axis
 
 
 def motion_kernel(dx_px, dy_px):
@@ -446,6 +449,28 @@ class Renderer:
             return None
         return int(x0), int(y0), int(x1), int(y1)
 
+    def _solid_rect(self, b, hx, hy, z0, z1, dts, box):
+        """Pixel box (x0, y0, x1, y1) within box that holds a box of half sides hx, hy (mm, body b's
+        frame) between heights z0 and z1 (mm) wherever b is over the times dts (s, first and last
+        row's), or None: its yaw range widens it by at most its half diagonal times the angle."""
+        vx, vy, wz = b.v
+        c, s = abs(math.cos(b.yaw + wz * dts[0])), abs(math.sin(b.yaw + wz * dts[0]))
+        turn = math.hypot(hx, hy) * abs(wz * (dts[1] - dts[0]))
+        ex, ey = c * hx + s * hy + turn + 1.0, s * hx + c * hy + turn + 1.0
+        xs = [b.x + vx * dts[0], b.x + vx * dts[1]]
+        ys = [b.y + vy * dts[0], b.y + vy * dts[1]]
+        pts = np.array([[x, y, z] for x in (min(xs) - ex, max(xs) + ex)
+                        for y in (min(ys) - ey, max(ys) + ey) for z in (z0, z1)])  # fmt: skip
+        pix = self.calib.project(pts, self.camera.rvec, self.camera.tvec)
+        if not np.all(np.isfinite(pix)):
+            return box
+        x0, y0 = np.floor(pix.min(axis=0)).astype(int) - 4
+        x1, y1 = np.ceil(pix.max(axis=0)).astype(int) + 4
+        x0, y0, x1, y1 = max(x0, box[0]), max(y0, box[1]), min(x1, box[2]), min(y1, box[3])
+        if x1 <= x0 or y1 <= y0:
+            return None
+        return int(x0), int(y0), int(x1), int(y1)
+
     def _draw_body(self, img, b, exposure_s, rolling_shutter_s, plate_mm):
         """Ray-cast body b (box, mast, plate; nearest surface wins) into img in place."""
         vx, vy, wz = b.v
@@ -466,39 +491,60 @@ class Renderer:
         ox, oy = cz[0] - bx, cz[1] - by
         # Camera centre and rays in the robot's frame (per row, for the rolling shutter).
         o = (cs * ox + sn * oy, -sn * ox + cs * oy, np.full_like(ox, cz[2] - b.z))
-        dl = _turned(d, cs, sn)
         length, width = b.footprint
         hb = b.body_height
-        lo, hi = np.array([-length / 2, -width / 2, 0.0]), np.array([length / 2, width / 2, hb])
-        t_box, ax_box = _slab(o, dl, lo, hi)
         m = b.mast_mm / 2.0
-        if b.height - hb > 5.0:
-            t_mast, ax_mast = _slab(o, dl, np.array([-m, -m, hb]), np.array([m, m, b.height]))
-        else:
-            t_mast, ax_mast = np.full(t_box.shape, np.inf), ax_box
         top, side_x, side_y = b.grey
         shade = np.array([side_x, side_y, top], np.float32)  # by the axis of the face hit
-        # Box and mast at each pixel's centre (their outlines only hide what lies behind them)...
-        col = np.zeros(t_box.shape, np.float32)
-        best = np.minimum(t_box, t_mast)
-        hit = np.isfinite(best)
-        sel = hit & (t_box <= best)
-        col[sel] = shade[ax_box[sel]]
-        sel = hit & (t_mast <= best) & (t_box > best)
-        col[sel] = 0.8 * shade[ax_mast[sel]]
+        # Box and mast at each pixel's centre (their outlines only hide what lies behind them),
+        # ray-cast only over the pixels that can see them (the body box also holds the plate and
+        # the motion pad; a ray elsewhere misses, t = inf as the slab would find).
+        col = np.zeros(d.shape[:2], np.float32)
+        hit = np.zeros(d.shape[:2], bool)
+        dts = (float(dt[0]), float(dt[-1]))
+        rb = self._solid_rect(b, length / 2.0, width / 2.0, b.z, b.z + hb, dts, box)
+        rm = None
+        if b.height - hb > 5.0:
+            rm = self._solid_rect(b, m, m, b.z + hb, b.z + b.height, dts, box)
+        rects = [q for q in (rb, rm) if q is not None]
+        if rects:
+            sx0, sy0 = min(q[0] for q in rects), min(q[1] for q in rects)
+            sx1, sy1 = max(q[2] for q in rects), max(q[3] for q in rects)
+            t_box = np.full((sy1 - sy0, sx1 - sx0), np.inf)
+            t_mast = np.full(t_box.shape, np.inf)
+            ax_box = np.zeros(t_box.shape, np.int8)
+            ax_mast = ax_box if rm is None else np.zeros(t_box.shape, np.int8)
+            for q, lo, hi, t, ax in (
+                (rb, (-length / 2, -width / 2, 0.0), (length / 2, width / 2, hb), t_box, ax_box),
+                (rm, (-m, -m, hb), (m, m, b.height), t_mast, ax_mast),
+            ):
+                if q is None:
+                    continue
+                r, c = slice(q[1] - y0, q[3] - y0), slice(q[0] - x0, q[2] - x0)
+                s_r, s_c = slice(q[1] - sy0, q[3] - sy0), slice(q[0] - sx0, q[2] - sx0)
+                t[s_r, s_c], ax[s_r, s_c] = _slab([a[r] for a in o],
+                                                  _turned(d[r, c], cs[r], sn[r]), lo, hi)  # fmt: skip
+            best = np.minimum(t_box, t_mast)
+            hit_s = np.isfinite(best)
+            col_s = np.zeros(t_box.shape, np.float32)
+            sel = hit_s & (t_box <= best)
+            col_s[sel] = shade[ax_box[sel]]
+            sel = hit_s & (t_mast <= best) & (t_box > best)
+            col_s[sel] = 0.8 * shade[ax_mast[sel]]
+            r, c = slice(sy0 - y0, sy1 - y0), slice(sx0 - x0, sx1 - x0)
+            col[r, c], hit[r, c] = col_s, hit_s
         # ... the plate on top of them over each pixel's area (the marker's edges are measured).
         plate = self._plate(b.mid, self.field.robot(b.mid).size, plate_mm)
-        cover = np.zeros(t_box.shape, np.float32)
-        grey = np.zeros(t_box.shape, np.float32)
+        cover = np.zeros(col.shape, np.float32)
+        grey = np.zeros(col.shape, np.float32)
         pb = self._plate_bbox(b, pad, plate_mm, box)
         if pb is not None:  # the plate's own pixels only: its samples are the costly part
             px0, py0, px1, py1 = pb
             r, c = slice(py0 - y0, py1 - y0), slice(px0 - x0, px1 - x0)
             du, dv = self._steps(px0, py0, px1, py1)
-            loc = [_turned(a, cs[r], sn[r]) for a in (du, dv)]
+            loc = [_turned(a, cs[r], sn[r]) for a in (d[r, c], du, dv)]
             cover[r, c], grey[r, c] = self._plate_samples(plate, plate_mm / 2.0, b.height,
-                                                          [a[r] for a in o], [a[r, c] for a in dl],
-                                                          *loc)  # fmt: skip
+                                                          [a[r] for a in o], *loc)  # fmt: skip
         alpha = (cover + (1.0 - cover) * hit).astype(np.float32)
         col = (grey + (1.0 - cover) * hit * col) / np.maximum(alpha, 1e-6)
         if exposure_s > 0:
