@@ -32,6 +32,12 @@ def _offsets(n):
             for r in k for c in k]  # fmt: skip
 
 
+def _planes(a):
+    """a (h, w, 3) as a view of three contiguous (h, w) planes: a[..., k] then runs along rows (the
+    ray casts work on one component at a time)."""
+    return np.ascontiguousarray(np.moveaxis(a, 2, 0)).transpose(1, 2, 0)
+
+
 def _pick(a, rows, cols):
     """Values of a (a scalar, an (h, 1) per-row array or an (h, w) array) at pixels rows, cols."""
     if np.ndim(a) == 0:
@@ -41,8 +47,10 @@ def _pick(a, rows, cols):
 
 def _ray_steps(rays):
     """Per pixel, the change of its ray (table frame) per pixel along x and along y: (du, dv), each
-    shaped like rays (h, w, 3); a sub-pixel sample's ray is rays + dx * du + dy * dv."""
-    return np.gradient(rays, axis=1), np.gradient(rays, axis=0)
+    the x, y, z arrays shaped like rays (h, w, 3) less its last axis; a sub-pixel sample's ray is
+    rays + dx * du + dy * dv. Differenced a component at a time: contiguous arrays out."""
+    g = [np.gradient(rays[..., k]) for k in range(3)]  # along rows (axis 0), columns (axis 1)
+    return tuple(a[1] for a in g), tuple(a[0] for a in g)
 
 
 def look_at(position, target, up_hint=(0.0, 1.0, 0.0)):
@@ -62,9 +70,10 @@ def look_at(position, target, up_hint=(0.0, 1.0, 0.0)):
 
 
 def _turned(r, c, s):
-    """Table-frame vectors r (..., 3) in a frame turned by the angle of cosine c and sine s (scalars
-    or arrays that broadcast): a tuple of its x, y, z arrays."""
-    return (c * r[..., 0] + s * r[..., 1], -s * r[..., 0] + c * r[..., 1], r[..., 2])
+    """Table-frame vectors r (..., 3), or their x, y, z arrays, in a frame turned by the angle of
+    cosine c and sine s (scalars or arrays that broadcast): a tuple of its x, y, z arrays."""
+    x, y, z = (r[..., 0], r[..., 1], r[..., 2]) if isinstance(r, np.ndarray) else r
+    return (c * x + s * y, -s * x + c * y, z)
 
 
 def _marker_image(dictionary, mid, side_px, border_px):
@@ -153,7 +162,7 @@ class Renderer:
         self.size = (w, h)
         u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
         norm = calib.normalized(np.column_stack([u.ravel(), v.ravel()]))
-        self._rays = camera.rays(norm).reshape(h, w, 3)
+        self._rays = _planes(camera.rays(norm).reshape(h, w, 3))
         self._centre = camera.centre
         self._table = self._table_texture(table_grey)
         self._map_table()
@@ -176,7 +185,7 @@ class Renderer:
         w, h = self.size
         u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
         norm = self.calib.normalized(np.column_stack([u.ravel(), v.ravel()]))
-        self._rays = camera.rays(norm).reshape(h, w, 3)
+        self._rays = _planes(camera.rays(norm).reshape(h, w, 3))
         self._centre = camera.centre
         self._map_table()
 
@@ -315,8 +324,8 @@ class Renderer:
         """_ray_steps of the pixels [y0:y1, x0:x1], differenced with their neighbours in the frame."""
         h, w = self._rays.shape[:2]
         a0, b0, a1, b1 = max(x0 - 1, 0), max(y0 - 1, 0), min(x1 + 1, w), min(y1 + 1, h)
-        du, dv = _ray_steps(self._rays[b0:b1, a0:a1])
-        return du[y0 - b0 : y1 - b0, x0 - a0 : x1 - a0], dv[y0 - b0 : y1 - b0, x0 - a0 : x1 - a0]
+        r, c = slice(y0 - b0, y1 - b0), slice(x0 - a0, x1 - a0)
+        return tuple(tuple(a[r, c] for a in g) for g in _ray_steps(self._rays[b0:b1, a0:a1]))
 
     def _plate_samples(self, plate, half, z, o, d, du, dv):
         """Coverage (0-1) and coverage-weighted grey of a plate image (half side half mm, centred on
@@ -506,6 +515,17 @@ class Renderer:
         rm = None
         if b.height - hb > 5.0:
             rm = self._solid_rect(b, m, m, b.z + hb, b.z + b.height, dts, box)
+        pb = self._plate_bbox(b, pad, plate_mm, box)
+        if pb is not None:  # as tight as its yaw lets (pixels outside see no plate: cover 0)
+            zp = b.z + b.height
+            pb = self._solid_rect(b, plate_mm / 2.0, plate_mm / 2.0, zp, zp, dts, pb)
+        # The rays in the robot's frame, turned once over the pixels that need them: [uy0:, ux0:].
+        need = [q for q in (rb, rm, pb) if q is not None]
+        if need:
+            ux0, uy0 = min(q[0] for q in need), min(q[1] for q in need)
+            ux1, uy1 = max(q[2] for q in need), max(q[3] for q in need)
+            r = slice(uy0 - y0, uy1 - y0)
+            dl = _turned(d[r, ux0 - x0 : ux1 - x0], cs[r], sn[r])
         rects = [q for q in (rb, rm) if q is not None]
         if rects:
             sx0, sy0 = min(q[0] for q in rects), min(q[1] for q in rects)
@@ -522,8 +542,9 @@ class Renderer:
                     continue
                 r, c = slice(q[1] - y0, q[3] - y0), slice(q[0] - x0, q[2] - x0)
                 s_r, s_c = slice(q[1] - sy0, q[3] - sy0), slice(q[0] - sx0, q[2] - sx0)
-                t[s_r, s_c], ax[s_r, s_c] = _slab([a[r] for a in o],
-                                                  _turned(d[r, c], cs[r], sn[r]), lo, hi)  # fmt: skip
+                u_r, u_c = slice(q[1] - uy0, q[3] - uy0), slice(q[0] - ux0, q[2] - ux0)
+                t[s_r, s_c], ax[s_r, s_c] = _slab([a[r] for a in o], [a[u_r, u_c] for a in dl],
+                                                  lo, hi)  # fmt: skip
             best = np.minimum(t_box, t_mast)
             hit_s = np.isfinite(best)
             col_s = np.zeros(t_box.shape, np.float32)
@@ -537,12 +558,12 @@ class Renderer:
         plate = self._plate(b.mid, self.field.robot(b.mid).size, plate_mm)
         cover = np.zeros(col.shape, np.float32)
         grey = np.zeros(col.shape, np.float32)
-        pb = self._plate_bbox(b, pad, plate_mm, box)
         if pb is not None:  # the plate's own pixels only: its samples are the costly part
             px0, py0, px1, py1 = pb
             r, c = slice(py0 - y0, py1 - y0), slice(px0 - x0, px1 - x0)
             du, dv = self._steps(px0, py0, px1, py1)
-            loc = [_turned(a, cs[r], sn[r]) for a in (d[r, c], du, dv)]
+            u_r, u_c = slice(py0 - uy0, py1 - uy0), slice(px0 - ux0, px1 - ux0)
+            loc = [[a[u_r, u_c] for a in dl]] + [_turned(a, cs[r], sn[r]) for a in (du, dv)]
             cover[r, c], grey[r, c] = self._plate_samples(plate, plate_mm / 2.0, b.height,
                                                           [a[r] for a in o], *loc)  # fmt: skip
         alpha = (cover + (1.0 - cover) * hit).astype(np.float32)
