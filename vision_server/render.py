@@ -284,9 +284,9 @@ class Renderer:
             img = cv2.GaussianBlur(img, (0, 0), blur_px)
         if noise > 0:
             rng = rng or np.random.default_rng()
-            img = np.clip(
-                img + noise * rng.standard_normal(img.shape, dtype=np.float32), 0, 255
-            ).astype(np.uint8)
+            z = noise * rng.standard_normal(img.shape, dtype=np.float32)
+            z += img  # in place: the values of img + z
+            img = np.clip(z, 0, 255, out=z).astype(np.uint8)
         if jpeg_quality:
             ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
             img = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
@@ -373,22 +373,21 @@ class Renderer:
         return cover, grey
 
     def _samples(self, plate, half, z, o, d, du, dv):
-        """_plate_samples of pixels given as flat arrays, every sample taken."""
+        """_plate_samples of pixels given as flat arrays, every sample taken: all samples at once,
+        one row each (sums of 0/1 coverages and of integer greys are exact in any order)."""
         n = self.supersample
-        cover = np.zeros(d[0].shape, np.float32)
-        grey = np.zeros(d[0].shape, np.float32)
-        for ox, oy in _offsets(n):
-            dx, dy, dz = (d[k] + ox * du[k] + oy * dv[k] for k in range(3))
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t = (z - o[2]) / dz
-            lx, ly = o[0] + t * dx, o[1] + t * dy
-            inside = (t > 0) & (np.abs(lx) < half) & (np.abs(ly) < half)
-            mx = np.where(inside, (lx + half) / _PLATE_PX_MM - 0.5, 0).astype(np.float32)
-            my = np.where(inside, (half - ly) / _PLATE_PX_MM - 0.5, 0).astype(np.float32)
-            patch = cv2.remap(plate, mx[None], my[None], cv2.INTER_LINEAR,
-                              borderMode=cv2.BORDER_REPLICATE)[0]  # fmt: skip
-            cover += inside
-            grey += np.where(inside, patch, 0)
+        off = np.array(_offsets(n))
+        ox, oy = off[:, :1], off[:, 1:]
+        dx, dy, dz = (d[k] + ox * du[k] + oy * dv[k] for k in range(3))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (z - o[2]) / dz
+        lx, ly = o[0] + t * dx, o[1] + t * dy
+        inside = (t > 0) & (np.abs(lx) < half) & (np.abs(ly) < half)
+        mx = np.where(inside, (lx + half) / _PLATE_PX_MM - 0.5, 0).astype(np.float32)
+        my = np.where(inside, (half - ly) / _PLATE_PX_MM - 0.5, 0).astype(np.float32)
+        patch = cv2.remap(plate, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        cover = inside.sum(axis=0, dtype=np.float32)
+        grey = np.where(inside, patch, 0).sum(axis=0, dtype=np.float32)
         return cover / float(n * n), grey / float(n * n)
 
     def _footprint(self, half, z, o, d, du, dv):
