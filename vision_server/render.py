@@ -73,7 +73,10 @@ def _turned(r, c, s):
     """Table-frame vectors r (..., 3), or their x, y, z arrays, in a frame turned by the angle of
     cosine c and sine s (scalars or arrays that broadcast): a tuple of its x, y, z arrays."""
     x, y, z = (r[..., 0], r[..., 1], r[..., 2]) if isinstance(r, np.ndarray) else r
-    return (c * x + s * y, -s * x + c * y, z)
+    tx, ty, tmp = c * x, c * y, s * y
+    tx += tmp  # in place: the values of c x + s y and -s x + c y
+    ty += np.multiply(-s, x, out=tmp)
+    return (tx, ty, z)
 
 
 def _marker_image(dictionary, mid, side_px, border_px):
@@ -392,30 +395,21 @@ class Renderer:
 
     def _footprint(self, half, z, o, d, du, dv):
         """The plate-texture box (texels: columns a0..a1, rows b0..b1) holding all of each pixel's
-        samples, from where the rays through the corners of their grid meet the plate plane; front:
-        all those rays meet it in front of the camera (else the box says nothing)."""
+        samples; front: all their rays meet the plate plane in front of the camera (else the box
+        says nothing). A sample's ray d + a du + b dv (|a|, |b| <= e) meets it at t / (1 + q), q =
+        (a du_z + b dv_z) / d_z, |q| <= r < 1: t (a du + b dv - q d) / (1 + q) off the centre's."""
         e = max(abs(v) for p in _offsets(self.supersample) for v in p)
-        p = [e * a for a in du]
-        q = [e * a for a in dv]
-        a0 = a1 = b0 = b1 = front = None
         with np.errstate(divide="ignore", invalid="ignore"):
-            for sp in (1.0, -1.0):
-                dp = [d[k] + sp * p[k] for k in range(3)]
-                for sq in (1.0, -1.0):
-                    cx, cy, cz = (dp[k] + sq * q[k] for k in range(3))
-                    t = (z - o[2]) / cz
-                    lx, ly = o[0] + t * cx, o[1] + t * cy
-                    if a0 is None:
-                        a0, a1, b0, b1, front = lx, lx.copy(), ly, ly.copy(), t > 0
-                    else:
-                        np.minimum(a0, lx, out=a0)
-                        np.maximum(a1, lx, out=a1)
-                        np.minimum(b0, ly, out=b0)
-                        np.maximum(b1, ly, out=b1)
-                        front &= t > 0
-        a0 = (a0 + half) / _PLATE_PX_MM - 0.5
-        a1 = (a1 + half) / _PLATE_PX_MM - 0.5
-        b0, b1 = (half - b1) / _PLATE_PX_MM - 0.5, (half - b0) / _PLATE_PX_MM - 0.5
+            t = (z - o[2]) / d[2]
+            r = e * (np.abs(du[2]) + np.abs(dv[2])) / np.abs(d[2])
+            front = (t > 0) & (r < 0.5)
+            k = t / (1.0 - r)
+            cx, cy = o[0] + t * d[0], o[1] + t * d[1]
+            rx = k * (e * (np.abs(du[0]) + np.abs(dv[0])) + r * np.abs(d[0]))
+            ry = k * (e * (np.abs(du[1]) + np.abs(dv[1])) + r * np.abs(d[1]))
+        a0 = (cx - rx + half) / _PLATE_PX_MM - 0.5
+        a1 = (cx + rx + half) / _PLATE_PX_MM - 0.5
+        b0, b1 = (half - cy - ry) / _PLATE_PX_MM - 0.5, (half - cy + ry) / _PLATE_PX_MM - 0.5
         return a0, a1, b0, b1, front
 
     def _plate_range(self, plate, r):
@@ -565,8 +559,11 @@ class Renderer:
             loc = [[a[u_r, u_c] for a in dl]] + [_turned(a, cs[r], sn[r]) for a in (du, dv)]
             cover[r, c], grey[r, c] = self._plate_samples(plate, plate_mm / 2.0, b.height,
                                                           [a[r] for a in o], *loc)  # fmt: skip
-        alpha = (cover + (1.0 - cover) * hit).astype(np.float32)
-        col = (grey + (1.0 - cover) * hit * col) / np.maximum(alpha, 1e-6)
+        bare = (1.0 - cover) * hit  # in place below: the values of the plain expressions
+        alpha = cover + bare
+        bare *= col
+        bare += grey
+        col = np.divide(bare, np.maximum(alpha, 1e-6), out=bare)
         if exposure_s > 0:
             # The marker's image velocity times the exposure time: a line kernel along it.
             zm = b.z + b.height
@@ -577,9 +574,11 @@ class Renderer:
                 col = cv2.filter2D(col * alpha, -1, k, borderType=cv2.BORDER_CONSTANT)
                 alpha = cv2.filter2D(alpha, -1, k, borderType=cv2.BORDER_CONSTANT)
                 col = col / np.maximum(alpha, 1e-4)
-        region = img[y0:y1, x0:x1].astype(np.float32)
-        out = region * (1.0 - alpha) + col * alpha + 0.5
-        img[y0:y1, x0:x1] = np.clip(out, 0, 255).astype(np.uint8)
+        out = img[y0:y1, x0:x1].astype(np.float32)
+        out *= 1.0 - alpha
+        out += np.multiply(col, alpha, out=col)
+        out += 0.5
+        np.copyto(img[y0:y1, x0:x1], np.clip(out, 0, 255, out=out), casting="unsafe")
 
 
 def render_board(
