@@ -343,10 +343,9 @@ class Renderer:
         cover = np.zeros(shape, np.float32)
         grey = np.zeros(shape, np.float32)
         a0, a1, b0, b1, front = self._footprint(half, z, o, d, du, dv)
-        # a: texture columns, b: texture rows (texels) the samples fall within (all in front: the
-        # projection keeps them within the hull of the pixel's corners).
+        # a: texture columns, b: texture rows (texels) the samples fall within where front.
         side = plate.shape[0]
-        eps = 0.05  # texels: the float rounding of map and corners and remap's 1/32 texel grid
+        eps = 0.05  # texels: float rounding of the bounds and the maps, remap's 1/32 texel grid
         with np.errstate(invalid="ignore"):
             out = front & ((a1 < -0.5 - eps) | (a0 > side - 0.5 + eps) | (b1 < -0.5 - eps)
                            | (b0 > side - 0.5 + eps))  # fmt: skip
