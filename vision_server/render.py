@@ -20,6 +20,7 @@ from vision_server.geometry import CameraPose
 _TABLE_PX_MM = 0.5  # table texture resolution (mm per texture pixel)
 _PLATE_PX_MM = 0.25
 SUPERSAMPLE = 4  # samples a pixel along each axis, table and marker plates (area sampling)
+_WINDOWS = (2, 3, 4, 6, 8, 12, 16, 24, 32)  # texels: half sides of the plate's min/max filters
 
 
 def _offsets(n):
@@ -31,10 +32,25 @@ def _offsets(n):
             for r in k for c in k]  # fmt: skip
 
 
+def _planes(a):
+    """a (h, w, 3) as a view of three contiguous (h, w) planes: a[..., k] then runs along rows (the
+    ray casts work on one component at a time)."""
+    return np.ascontiguousarray(np.moveaxis(a, 2, 0)).transpose(1, 2, 0)
+
+
+def _pick(a, rows, cols):
+    """Values of a (a scalar, an (h, 1) per-row array or an (h, w) array) at pixels rows, cols."""
+    if np.ndim(a) == 0:
+        return a
+    return a[rows, 0] if a.shape[1] == 1 else a[rows, cols]
+
+
 def _ray_steps(rays):
     """Per pixel, the change of its ray (table frame) per pixel along x and along y: (du, dv), each
-    shaped like rays (h, w, 3); a sub-pixel sample's ray is rays + dx * du + dy * dv."""
-    return np.gradient(rays, axis=1), np.gradient(rays, axis=0)
+    the x, y, z arrays shaped like rays (h, w, 3) less its last axis; a sub-pixel sample's ray is
+    rays + dx * du + dy * dv. Differenced a component at a time: contiguous arrays out."""
+    g = [np.gradient(rays[..., k]) for k in range(3)]  # along rows (axis 0), columns (axis 1)
+    return tuple(a[1] for a in g), tuple(a[0] for a in g)
 
 
 def look_at(position, target, up_hint=(0.0, 1.0, 0.0)):
@@ -54,9 +70,13 @@ def look_at(position, target, up_hint=(0.0, 1.0, 0.0)):
 
 
 def _turned(r, c, s):
-    """Table-frame vectors r (..., 3) in a frame turned by the angle of cosine c and sine s (scalars
-    or arrays that broadcast): a tuple of its x, y, z arrays."""
-    return (c * r[..., 0] + s * r[..., 1], -s * r[..., 0] + c * r[..., 1], r[..., 2])
+    """Table-frame vectors r (..., 3), or their x, y, z arrays, in a frame turned by the angle of
+    cosine c and sine s (scalars or arrays that broadcast): a tuple of its x, y, z arrays."""
+    x, y, z = (r[..., 0], r[..., 1], r[..., 2]) if isinstance(r, np.ndarray) else r
+    tx, ty, tmp = c * x, c * y, s * y
+    tx += tmp  # in place: the values of c x + s y and -s x + c y
+    ty += np.multiply(-s, x, out=tmp)
+    return (tx, ty, z)
 
 
 def _marker_image(dictionary, mid, side_px, border_px):
@@ -96,15 +116,18 @@ def _slab(o, d, lo, hi):
     near = far = axis = None
     with np.errstate(divide="ignore", invalid="ignore"):
         for k in range(3):
-            t1 = (lo[k] - o[k]) / d[k]
-            t2 = (hi[k] - o[k]) / d[k]
-            a, b = np.minimum(t1, t2), np.maximum(t1, t2)
+            t1 = np.divide(lo[k] - o[k], d[k])
+            t2 = np.divide(hi[k] - o[k], d[k])
+            a, b = np.minimum(t1, t2), np.maximum(t1, t2, out=t2)
             if near is None:
                 near, far, axis = a, b, np.zeros(a.shape, np.int8)
-            else:
-                axis = np.where(a > near, np.int8(k), axis)
-                near, far = np.maximum(near, a), np.minimum(far, b)
-    return np.where((near <= far) & (near > 0), near, np.inf), axis
+            else:  # in place: the same values as the np.where and min/max of fresh arrays
+                axis[a > near] = k
+                np.maximum(near, a, out=near)
+                np.minimum(far, b, out=far)
+        miss = ~((near <= far) & (near > 0))
+    near[miss] = np.inf
+    return near, axis
 
 
 def motion_kernel(dx_px, dy_px):
@@ -142,11 +165,12 @@ class Renderer:
         self.size = (w, h)
         u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
         norm = calib.normalized(np.column_stack([u.ravel(), v.ravel()]))
-        self._rays = camera.rays(norm).reshape(h, w, 3)
+        self._rays = _planes(camera.rays(norm).reshape(h, w, 3))
         self._centre = camera.centre
         self._table = self._table_texture(table_grey)
         self._map_table()
         self._plates = {}
+        self._ranges = {}  # (id of a plate, r): the plate, its min and max over r texels around
 
     def with_field(self, field, table_grey=120):
         """The same camera and lens looking at another field's table (the rays are reused)."""
@@ -155,6 +179,7 @@ class Renderer:
         r._table = r._table_texture(table_grey)
         r._map_table()
         r._plates = {}
+        r._ranges = {}
         return r
 
     def move_camera(self, camera):
@@ -163,7 +188,7 @@ class Renderer:
         w, h = self.size
         u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
         norm = self.calib.normalized(np.column_stack([u.ravel(), v.ravel()]))
-        self._rays = camera.rays(norm).reshape(h, w, 3)
+        self._rays = _planes(camera.rays(norm).reshape(h, w, 3))
         self._centre = camera.centre
         self._map_table()
 
@@ -262,9 +287,9 @@ class Renderer:
             img = cv2.GaussianBlur(img, (0, 0), blur_px)
         if noise > 0:
             rng = rng or np.random.default_rng()
-            img = np.clip(
-                img + noise * rng.standard_normal(img.shape, dtype=np.float32), 0, 255
-            ).astype(np.uint8)
+            z = noise * rng.standard_normal(img.shape, dtype=np.float32)
+            z += img  # in place: the values of img + z
+            img = np.clip(z, 0, 255, out=z).astype(np.uint8)
         if jpeg_quality:
             ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
             img = cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
@@ -302,28 +327,97 @@ class Renderer:
         """_ray_steps of the pixels [y0:y1, x0:x1], differenced with their neighbours in the frame."""
         h, w = self._rays.shape[:2]
         a0, b0, a1, b1 = max(x0 - 1, 0), max(y0 - 1, 0), min(x1 + 1, w), min(y1 + 1, h)
-        du, dv = _ray_steps(self._rays[b0:b1, a0:a1])
-        return du[y0 - b0 : y1 - b0, x0 - a0 : x1 - a0], dv[y0 - b0 : y1 - b0, x0 - a0 : x1 - a0]
+        r, c = slice(y0 - b0, y1 - b0), slice(x0 - a0, x1 - a0)
+        return tuple(tuple(a[r, c] for a in g) for g in _ray_steps(self._rays[b0:b1, a0:a1]))
 
     def _plate_samples(self, plate, half, z, o, d, du, dv):
         """Coverage (0-1) and coverage-weighted grey of a plate image (half side half mm, centred on
         the origin of a local frame, at height z mm there) over each pixel: SUPERSAMPLE^2 rays a
-        pixel from o (camera centre, local frame, mm) along d + dx du + dy dv (local frame)."""
+        pixel from o (camera centre, local frame, mm) along d + dx du + dy dv (local frame).
+
+        Adaptive, with the result of sampling every pixel: a pixel whose samples all fall outside
+        the plate has coverage 0, one whose samples and their bilinear texels all lie on texels of
+        one grey v has coverage 1 and grey v exactly (the mean of n^2 equal values); the samples
+        are taken at the other pixels alone (the plate's outline, the marker's edges)."""
+        shape = d[0].shape
+        cover = np.zeros(shape, np.float32)
+        grey = np.zeros(shape, np.float32)
+        a0, a1, b0, b1, front = self._footprint(half, z, o, d, du, dv)
+        # a: texture columns, b: texture rows (texels) the samples fall within where front.
+        side = plate.shape[0]
+        eps = 0.05  # texels: float rounding of the bounds and the maps, remap's 1/32 texel grid
+        with np.errstate(invalid="ignore"):
+            out = front & ((a1 < -0.5 - eps) | (a0 > side - 0.5 + eps) | (b1 < -0.5 - eps)
+                           | (b0 > side - 0.5 + eps))  # fmt: skip
+            inner = (
+                front & (a0 >= eps) & (a1 < side - 1 - eps) & (b0 >= eps) & (b1 < side - 1 - eps)
+            )
+        uni = np.zeros(shape, bool)
+        if inner.any():
+            # Texels read: floor(a0 - eps) .. floor(a1 + eps) + 1 (bilinear), likewise rows.
+            ia0, ia1 = np.floor(a0[inner] - eps), np.floor(a1[inner] + eps) + 1
+            ib0, ib1 = np.floor(b0[inner] - eps), np.floor(b1[inner] + eps) + 1
+            ic, jc = np.floor(0.5 * (ia0 + ia1)), np.floor(0.5 * (ib0 + ib1))
+            need = np.maximum(np.maximum(ic - ia0, ia1 - ic), np.maximum(jc - ib0, ib1 - jc))
+            r = next((k for k in _WINDOWS if k >= need.max()), _WINDOWS[-1])
+            lo, hi = self._plate_range(plate, r)
+            ic, jc = ic.astype(np.intp), jc.astype(np.intp)
+            ok = (need <= r) & (lo[jc, ic] == hi[jc, ic])
+            uni[inner] = ok
+            cover[uni] = 1.0
+            grey[uni] = lo[jc[ok], ic[ok]]
+        rest = np.flatnonzero(~(out | uni))
+        if len(rest):
+            rows, cols = np.divmod(rest, shape[1])
+            pick = [[_pick(a, rows, cols) for a in v] for v in (o, d, du, dv)]
+            c, g = self._samples(plate, half, z, *pick)
+            cover.flat[rest], grey.flat[rest] = c, g
+        return cover, grey
+
+    def _samples(self, plate, half, z, o, d, du, dv):
+        """_plate_samples of pixels given as flat arrays, every sample taken: all samples at once,
+        one row each (sums of 0/1 coverages and of integer greys are exact in any order)."""
         n = self.supersample
-        cover = np.zeros(d[0].shape, np.float32)
-        grey = np.zeros(d[0].shape, np.float32)
-        for ox, oy in _offsets(n):
-            dx, dy, dz = (d[k] + ox * du[k] + oy * dv[k] for k in range(3))
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t = (z - o[2]) / dz
-            lx, ly = o[0] + t * dx, o[1] + t * dy
-            inside = (t > 0) & (np.abs(lx) < half) & (np.abs(ly) < half)
-            mx = np.where(inside, (lx + half) / _PLATE_PX_MM - 0.5, 0).astype(np.float32)
-            my = np.where(inside, (half - ly) / _PLATE_PX_MM - 0.5, 0).astype(np.float32)
-            patch = cv2.remap(plate, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            cover += inside
-            grey += np.where(inside, patch, 0)
+        off = np.array(_offsets(n))
+        ox, oy = off[:, :1], off[:, 1:]
+        dx, dy, dz = (d[k] + ox * du[k] + oy * dv[k] for k in range(3))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (z - o[2]) / dz
+        lx, ly = o[0] + t * dx, o[1] + t * dy
+        inside = (t > 0) & (np.abs(lx) < half) & (np.abs(ly) < half)
+        mx = np.where(inside, (lx + half) / _PLATE_PX_MM - 0.5, 0).astype(np.float32)
+        my = np.where(inside, (half - ly) / _PLATE_PX_MM - 0.5, 0).astype(np.float32)
+        patch = cv2.remap(plate, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        cover = inside.sum(axis=0, dtype=np.float32)
+        grey = np.where(inside, patch, 0).sum(axis=0, dtype=np.float32)
         return cover / float(n * n), grey / float(n * n)
+
+    def _footprint(self, half, z, o, d, du, dv):
+        """The plate-texture box (texels: columns a0..a1, rows b0..b1) holding all of each pixel's
+        samples; front: all their rays meet the plate plane in front of the camera (else the box
+        says nothing). A sample's ray d + a du + b dv (|a|, |b| <= e) meets it at t / (1 + q), q =
+        (a du_z + b dv_z) / d_z, |q| <= r < 1: t (a du + b dv - q d) / (1 + q) off the centre's."""
+        e = max(abs(v) for p in _offsets(self.supersample) for v in p)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (z - o[2]) / d[2]
+            r = e * (np.abs(du[2]) + np.abs(dv[2])) / np.abs(d[2])
+            front = (t > 0) & (r < 0.5)
+            k = t / (1.0 - r)
+            cx, cy = o[0] + t * d[0], o[1] + t * d[1]
+            rx = k * (e * (np.abs(du[0]) + np.abs(dv[0])) + r * np.abs(d[0]))
+            ry = k * (e * (np.abs(du[1]) + np.abs(dv[1])) + r * np.abs(d[1]))
+        a0 = (cx - rx + half) / _PLATE_PX_MM - 0.5
+        a1 = (cx + rx + half) / _PLATE_PX_MM - 0.5
+        b0, b1 = (half - cy - ry) / _PLATE_PX_MM - 0.5, (half - cy + ry) / _PLATE_PX_MM - 0.5
+        return a0, a1, b0, b1, front
+
+    def _plate_range(self, plate, r):
+        """Min and max of plate over the (2r + 1)^2 texels centred on each texel (cached)."""
+        key = (id(plate), r)
+        if key not in self._ranges:
+            k = np.ones((2 * r + 1, 2 * r + 1), np.uint8)
+            self._ranges[key] = (plate, cv2.erode(plate, k), cv2.dilate(plate, k))
+        return self._ranges[key][1:]
 
     def _body_bbox(self, b, pad_mm, plate_mm):
         """Pixel box (x0, y0, x1, y1) holding body b with pad_mm around it, or None off-frame."""
@@ -356,6 +450,28 @@ class Renderer:
             return None
         return int(x0), int(y0), int(x1), int(y1)
 
+    def _solid_rect(self, b, hx, hy, z0, z1, dts, box):
+        """Pixel box (x0, y0, x1, y1) within box that holds a box of half sides hx, hy (mm, body b's
+        frame) between heights z0 and z1 (mm) wherever b is over the times dts (s, first and last
+        row's), or None: its yaw range widens it by at most its half diagonal times the angle."""
+        vx, vy, wz = b.v
+        c, s = abs(math.cos(b.yaw + wz * dts[0])), abs(math.sin(b.yaw + wz * dts[0]))
+        turn = math.hypot(hx, hy) * abs(wz * (dts[1] - dts[0]))
+        ex, ey = c * hx + s * hy + turn + 1.0, s * hx + c * hy + turn + 1.0
+        xs = [b.x + vx * dts[0], b.x + vx * dts[1]]
+        ys = [b.y + vy * dts[0], b.y + vy * dts[1]]
+        pts = np.array([[x, y, z] for x in (min(xs) - ex, max(xs) + ex)
+                        for y in (min(ys) - ey, max(ys) + ey) for z in (z0, z1)])  # fmt: skip
+        pix = self.calib.project(pts, self.camera.rvec, self.camera.tvec)
+        if not np.all(np.isfinite(pix)):
+            return box
+        x0, y0 = np.floor(pix.min(axis=0)).astype(int) - 4
+        x1, y1 = np.ceil(pix.max(axis=0)).astype(int) + 4
+        x0, y0, x1, y1 = max(x0, box[0]), max(y0, box[1]), min(x1, box[2]), min(y1, box[3])
+        if x1 <= x0 or y1 <= y0:
+            return None
+        return int(x0), int(y0), int(x1), int(y1)
+
     def _draw_body(self, img, b, exposure_s, rolling_shutter_s, plate_mm):
         """Ray-cast body b (box, mast, plate; nearest surface wins) into img in place."""
         vx, vy, wz = b.v
@@ -376,41 +492,77 @@ class Renderer:
         ox, oy = cz[0] - bx, cz[1] - by
         # Camera centre and rays in the robot's frame (per row, for the rolling shutter).
         o = (cs * ox + sn * oy, -sn * ox + cs * oy, np.full_like(ox, cz[2] - b.z))
-        dl = _turned(d, cs, sn)
         length, width = b.footprint
         hb = b.body_height
-        lo, hi = np.array([-length / 2, -width / 2, 0.0]), np.array([length / 2, width / 2, hb])
-        t_box, ax_box = _slab(o, dl, lo, hi)
         m = b.mast_mm / 2.0
-        if b.height - hb > 5.0:
-            t_mast, ax_mast = _slab(o, dl, np.array([-m, -m, hb]), np.array([m, m, b.height]))
-        else:
-            t_mast, ax_mast = np.full(t_box.shape, np.inf), ax_box
         top, side_x, side_y = b.grey
         shade = np.array([side_x, side_y, top], np.float32)  # by the axis of the face hit
-        # Box and mast at each pixel's centre (their outlines only hide what lies behind them)...
-        col = np.zeros(t_box.shape, np.float32)
-        best = np.minimum(t_box, t_mast)
-        hit = np.isfinite(best)
-        sel = hit & (t_box <= best)
-        col[sel] = shade[ax_box[sel]]
-        sel = hit & (t_mast <= best) & (t_box > best)
-        col[sel] = 0.8 * shade[ax_mast[sel]]
+        # Box and mast at each pixel's centre (their outlines only hide what lies behind them),
+        # ray-cast only over the pixels that can see them (the body box also holds the plate and
+        # the motion pad; a ray elsewhere misses, t = inf as the slab would find).
+        col = np.zeros(d.shape[:2], np.float32)
+        hit = np.zeros(d.shape[:2], bool)
+        dts = (float(dt[0]), float(dt[-1]))
+        rb = self._solid_rect(b, length / 2.0, width / 2.0, b.z, b.z + hb, dts, box)
+        rm = None
+        if b.height - hb > 5.0:
+            rm = self._solid_rect(b, m, m, b.z + hb, b.z + b.height, dts, box)
+        pb = self._plate_bbox(b, pad, plate_mm, box)
+        if pb is not None:  # as tight as its yaw lets (pixels outside see no plate: cover 0)
+            zp = b.z + b.height
+            pb = self._solid_rect(b, plate_mm / 2.0, plate_mm / 2.0, zp, zp, dts, pb)
+        # The rays in the robot's frame, turned once over the pixels that need them: [uy0:, ux0:].
+        need = [q for q in (rb, rm, pb) if q is not None]
+        if need:
+            ux0, uy0 = min(q[0] for q in need), min(q[1] for q in need)
+            ux1, uy1 = max(q[2] for q in need), max(q[3] for q in need)
+            r = slice(uy0 - y0, uy1 - y0)
+            dl = _turned(d[r, ux0 - x0 : ux1 - x0], cs[r], sn[r])
+        rects = [q for q in (rb, rm) if q is not None]
+        if rects:
+            sx0, sy0 = min(q[0] for q in rects), min(q[1] for q in rects)
+            sx1, sy1 = max(q[2] for q in rects), max(q[3] for q in rects)
+            t_box = np.full((sy1 - sy0, sx1 - sx0), np.inf)
+            t_mast = np.full(t_box.shape, np.inf)
+            ax_box = np.zeros(t_box.shape, np.int8)
+            ax_mast = ax_box if rm is None else np.zeros(t_box.shape, np.int8)
+            for q, lo, hi, t, ax in (
+                (rb, (-length / 2, -width / 2, 0.0), (length / 2, width / 2, hb), t_box, ax_box),
+                (rm, (-m, -m, hb), (m, m, b.height), t_mast, ax_mast),
+            ):
+                if q is None:
+                    continue
+                r, c = slice(q[1] - y0, q[3] - y0), slice(q[0] - x0, q[2] - x0)
+                s_r, s_c = slice(q[1] - sy0, q[3] - sy0), slice(q[0] - sx0, q[2] - sx0)
+                u_r, u_c = slice(q[1] - uy0, q[3] - uy0), slice(q[0] - ux0, q[2] - ux0)
+                t[s_r, s_c], ax[s_r, s_c] = _slab([a[r] for a in o], [a[u_r, u_c] for a in dl],
+                                                  lo, hi)  # fmt: skip
+            best = np.minimum(t_box, t_mast)
+            hit_s = np.isfinite(best)
+            col_s = np.zeros(t_box.shape, np.float32)
+            sel = hit_s & (t_box <= best)
+            col_s[sel] = shade[ax_box[sel]]
+            sel = hit_s & (t_mast <= best) & (t_box > best)
+            col_s[sel] = 0.8 * shade[ax_mast[sel]]
+            r, c = slice(sy0 - y0, sy1 - y0), slice(sx0 - x0, sx1 - x0)
+            col[r, c], hit[r, c] = col_s, hit_s
         # ... the plate on top of them over each pixel's area (the marker's edges are measured).
         plate = self._plate(b.mid, self.field.robot(b.mid).size, plate_mm)
-        cover = np.zeros(t_box.shape, np.float32)
-        grey = np.zeros(t_box.shape, np.float32)
-        pb = self._plate_bbox(b, pad, plate_mm, box)
+        cover = np.zeros(col.shape, np.float32)
+        grey = np.zeros(col.shape, np.float32)
         if pb is not None:  # the plate's own pixels only: its samples are the costly part
             px0, py0, px1, py1 = pb
             r, c = slice(py0 - y0, py1 - y0), slice(px0 - x0, px1 - x0)
             du, dv = self._steps(px0, py0, px1, py1)
-            loc = [_turned(a, cs[r], sn[r]) for a in (du, dv)]
+            u_r, u_c = slice(py0 - uy0, py1 - uy0), slice(px0 - ux0, px1 - ux0)
+            loc = [[a[u_r, u_c] for a in dl]] + [_turned(a, cs[r], sn[r]) for a in (du, dv)]
             cover[r, c], grey[r, c] = self._plate_samples(plate, plate_mm / 2.0, b.height,
-                                                          [a[r] for a in o], [a[r, c] for a in dl],
-                                                          *loc)  # fmt: skip
-        alpha = (cover + (1.0 - cover) * hit).astype(np.float32)
-        col = (grey + (1.0 - cover) * hit * col) / np.maximum(alpha, 1e-6)
+                                                          [a[r] for a in o], *loc)  # fmt: skip
+        bare = (1.0 - cover) * hit  # in place below: the values of the plain expressions
+        alpha = cover + bare
+        bare *= col
+        bare += grey
+        col = np.divide(bare, np.maximum(alpha, 1e-6), out=bare)
         if exposure_s > 0:
             # The marker's image velocity times the exposure time: a line kernel along it.
             zm = b.z + b.height
@@ -421,9 +573,11 @@ class Renderer:
                 col = cv2.filter2D(col * alpha, -1, k, borderType=cv2.BORDER_CONSTANT)
                 alpha = cv2.filter2D(alpha, -1, k, borderType=cv2.BORDER_CONSTANT)
                 col = col / np.maximum(alpha, 1e-4)
-        region = img[y0:y1, x0:x1].astype(np.float32)
-        out = region * (1.0 - alpha) + col * alpha + 0.5
-        img[y0:y1, x0:x1] = np.clip(out, 0, 255).astype(np.uint8)
+        out = img[y0:y1, x0:x1].astype(np.float32)
+        out *= 1.0 - alpha
+        out += np.multiply(col, alpha, out=col)
+        out += 0.5
+        np.copyto(img[y0:y1, x0:x1], np.clip(out, 0, 255, out=out), casting="unsafe")
 
 
 def render_board(
