@@ -440,11 +440,16 @@ class Renderer:
         hl = 0.75 * plate_mm + pad_mm
         z = b.z + b.height
         pts = np.array([[b.x + sx * hl, b.y + sy * hl, z] for sx in (-1, 1) for sy in (-1, 1)])
+        return self._pixel_rect(pts, 2, box)
+
+    def _pixel_rect(self, pts, margin, box):
+        """Pixel box (x0, y0, x1, y1) of table points pts (mm) seen from the camera, margin px
+        around them, within box; box if a point does not project, None if nothing is left."""
         pix = self.calib.project(pts, self.camera.rvec, self.camera.tvec)
         if not np.all(np.isfinite(pix)):
             return box
-        x0, y0 = np.floor(pix.min(axis=0)).astype(int) - 2
-        x1, y1 = np.ceil(pix.max(axis=0)).astype(int) + 2
+        x0, y0 = np.floor(pix.min(axis=0)).astype(int) - margin
+        x1, y1 = np.ceil(pix.max(axis=0)).astype(int) + margin
         x0, y0, x1, y1 = max(x0, box[0]), max(y0, box[1]), min(x1, box[2]), min(y1, box[3])
         if x1 <= x0 or y1 <= y0:
             return None
@@ -462,15 +467,7 @@ class Renderer:
         ys = [b.y + vy * dts[0], b.y + vy * dts[1]]
         pts = np.array([[x, y, z] for x in (min(xs) - ex, max(xs) + ex)
                         for y in (min(ys) - ey, max(ys) + ey) for z in (z0, z1)])  # fmt: skip
-        pix = self.calib.project(pts, self.camera.rvec, self.camera.tvec)
-        if not np.all(np.isfinite(pix)):
-            return box
-        x0, y0 = np.floor(pix.min(axis=0)).astype(int) - 4
-        x1, y1 = np.ceil(pix.max(axis=0)).astype(int) + 4
-        x0, y0, x1, y1 = max(x0, box[0]), max(y0, box[1]), min(x1, box[2]), min(y1, box[3])
-        if x1 <= x0 or y1 <= y0:
-            return None
-        return int(x0), int(y0), int(x1), int(y1)
+        return self._pixel_rect(pts, 4, box)
 
     def _draw_body(self, img, b, exposure_s, rolling_shutter_s, plate_mm):
         """Ray-cast body b (box, mast, plate; nearest surface wins) into img in place."""
