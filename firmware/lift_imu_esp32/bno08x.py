@@ -11,6 +11,7 @@ life of the board (sent as u32 us, wrapping every 71 min).
 Quaternion order everywhere in this project: (i, j, k, real).
 """
 
+import math
 import struct
 
 # SHTP channels
@@ -152,6 +153,8 @@ class Bno08x:
         self._seq_in = [-1] * 6
         self._report_seq = {}
         self._accel = (0.0, 0.0, 0.0)
+        self._accel_t = None  # unwrapped us of that acceleration report
+        self._rot = None  # (t_us, qi, qj, qk, qr) of the last rotation report
         self.samples = 0
         self.seq_gaps = 0
         self.malformed = 0
@@ -326,10 +329,36 @@ class Bno08x:
             self._report_seq[rid] = rec[8]
             if rid == R_LINEAR_ACCEL:
                 self._accel = (rec[2], rec[3], rec[4])
+                self._accel_t = rec[1]
             else:
-                # One sample per rotation report, with the latest linear acceleration.
-                a = self._accel
-                flags = 1 if rid == R_ROTATION_VECTOR else 0
-                out.append((rec[1] & 0xFFFFFFFF, a[0], a[1], a[2], rec[2], rec[3], rec[4], rec[5],
-                            rec[7], flags))  # fmt: skip
-                self.samples += 1
+                self._emit(rec, out)
+
+    def _emit(self, rec, out):
+        """One sample per rotation report, with the latest linear acceleration, at the
+        acceleration's own time: the two reports need not share an instant (enabled one after the
+        other, their schedules are offset), and an acceleration stamped with the rotation's time
+        would be up to one interval late. The quaternion is interpolated to that time between this
+        rotation report and the one before (normalised linear interpolation)."""
+        t_r = rec[1]
+        q = (rec[2], rec[3], rec[4], rec[5])
+        prev = self._rot
+        self._rot = (t_r, q[0], q[1], q[2], q[3])
+        t_a = self._accel_t
+        t = t_r
+        if t_a is not None and t_a <= t_r and (prev is None or t_a > prev[0]):
+            t = t_a
+            if prev is not None and t_a < t_r:
+                f = (t_a - prev[0]) / (t_r - prev[0])
+                # q and -q are the same rotation: interpolate towards the nearer one.
+                dot = prev[1] * q[0] + prev[2] * q[1] + prev[3] * q[2] + prev[4] * q[3]
+                sg = 1.0 if dot >= 0.0 else -1.0
+                m = [prev[k + 1] + f * (sg * q[k] - prev[k + 1]) for k in range(4)]
+                n = math.sqrt(m[0] * m[0] + m[1] * m[1] + m[2] * m[2] + m[3] * m[3])
+                if n > 0.0:
+                    q = (m[0] / n, m[1] / n, m[2] / n, m[3] / n)
+        # Otherwise (no acceleration yet, or it is older than the last rotation report: one was
+        # lost) the sample keeps the rotation's time.
+        a = self._accel
+        flags = 1 if rec[0] == R_ROTATION_VECTOR else 0
+        out.append((t & 0xFFFFFFFF, a[0], a[1], a[2], q[0], q[1], q[2], q[3], rec[7], flags))
+        self.samples += 1

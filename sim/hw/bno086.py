@@ -27,17 +27,21 @@ def _q(v, scale, lo=-32768, hi=32767):
 
 
 class Bno086:
-    """motion(t_s) -> ((ax, ay, az) m/s^2 in the sensor frame, (qi, qj, qk, qr)); None: at rest."""
+    """motion(t_s) -> ((ax, ay, az) m/s^2 in the sensor frame, (qi, qj, qk, qr)); None: at rest.
+
+    phase_us: {report id: us} a report's schedule starts this much later than its interval after
+    its set-feature (a sensor hub that samples its sensors at offset instants); none by default."""
 
     # Product id answer (part, major, minor, patch, build): example values, not a claim about a part.
     PRODUCT = (10004563, 3, 2, 7, 370)
 
-    def __init__(self, int_pin, rst_pin, motion=None, accuracy=3, boot_ms=5):
+    def __init__(self, int_pin, rst_pin, motion=None, accuracy=3, boot_ms=5, phase_us=None):
         self.int_pin = int_pin
         self.rst_pin = rst_pin
         self.motion = motion
         self.accuracy = accuracy
         self.boot_ms = boot_ms
+        self.phase_us = phase_us or {}
         self.features = {}  # report id -> interval (us)
         self._gen = 0  # bumps on every reset: sampling events of an old life stop
         self._packets = []  # ready packets: [channel, cargo bytes]
@@ -134,7 +138,7 @@ class Bno086:
             self._queue(2, b"\xfc" + bytes(cargo[1:17]))
             if interval:
                 gen = self._gen
-                t0 = self._now() + interval
+                t0 = self._now() + interval + self.phase_us.get(rid, 0)
                 machine.sim_clock.at(t0, lambda: self._sample(rid, interval, gen, t0))
 
     # ---- sampling -----------------------------------------------------------------------------

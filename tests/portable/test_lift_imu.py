@@ -96,10 +96,10 @@ def test_malformed_report_ids_stop_parsing_without_raising():
 class Rig:
     """Emulated BNO086 on a simulated I2C bus and the driver in front of it."""
 
-    def __init__(self, interval_us=2500, stall_ms=100, motion=None):
+    def __init__(self, interval_us=2500, stall_ms=100, motion=None, phase_us=None):
         self.clock = machine.sim_reset(SimClock())
         self.i2c = machine.I2C(0, scl=machine.Pin(22), sda=machine.Pin(21))
-        self.emu = Bno086(int_pin=4, rst_pin=5, motion=motion)
+        self.emu = Bno086(int_pin=4, rst_pin=5, motion=motion, phase_us=phase_us)
         self.i2c.sim_attach(0x4A, self.emu)
         self.emu.power_on()
         pin = machine.Pin
@@ -151,6 +151,26 @@ def test_sample_values_follow_the_motion_in_q_units():
     assert abs(qk - math.sin(t_us / 2e6)) < 1.0 / 16384 + 1e-9
     assert abs(qr - math.cos(t_us / 2e6)) < 1.0 / 16384 + 1e-9
     assert status == 3 and flags == 0
+
+
+def test_offset_report_schedules_stamp_each_sample_at_its_accelerations_time():
+    # A hub that samples the rotation 1.5 ms after the acceleration each interval: the sample is
+    # stamped with the acceleration's time (ax = 100 t tells it), its yaw interpolated to that time
+    # (3 rad/s: the rotation report's own yaw is 4.5 mrad further on).
+    w = 3.0
+
+    def motion(t):
+        return (100.0 * t, 0.0, 9.8), (0.0, 0.0, math.sin(w * t / 2), math.cos(w * t / 2))
+
+    r = Rig(interval_us=5000, motion=motion, phase_us={0x08: 1500})
+    assert r.drv.begin()
+    r.run(600)
+    assert len(r.out) > 50 and r.backwards == 0
+    for t_us, ax, _ay, _az, _qi, _qj, qk, qr, _st, _fl in r.out[2:]:
+        t = t_us / 1e6
+        assert abs(t - ax / 100.0) < 1e-4, (t, ax)
+        yaw = 2.0 * math.atan2(qk, qr)
+        assert abs(yaw - w * t) < 3e-4, (t, yaw, w * t)
 
 
 def test_stuck_int_triggers_a_hard_reset_and_the_stream_resumes():
