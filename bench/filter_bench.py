@@ -8,8 +8,8 @@ import time
 
 import numpy as np
 
-from pi import models
-from pi.runner import run
+from pi.filters import registry
+from pi.filters.runner import run
 from sim.trajectory import Segment, events, generate
 
 PATH = [Segment(t=0.5), Segment(0, 0, 2.0, 1.6), Segment(350, 0, 0, 2.0), Segment(0, 300, 0, 2.0),
@@ -70,15 +70,15 @@ def bench():
     # of CPU time (process time): other work on a loaded machine does not count against a filter.
     for name in ESTIMATORS:
         out[name + "_stream_imu_per_s"] = _best(
-            lambda name=name: (run(models.make(name), stream), n_imu)[1], clock=time.process_time
+            lambda name=name: (run(registry.make(name), stream), n_imu)[1], clock=time.process_time
         )
         out[name + "_vs_ekf"] = out[name + "_stream_imu_per_s"] / out["ekf_stream_imu_per_s"]
         out[name + "_vs_400hz"] = out[name + "_stream_imu_per_s"] / BUDGET_HZ
     out["clock"] = "process_time"
-    out["pf_particles"] = models.settings_for("pf").particles
+    out["pf_particles"] = registry.settings_for("pf").particles
     # Micro-benchmarks on the thesis model: ours vs FilterPy.
-    ts = models.settings_for("ekf_thesis")
-    ours = models.make("ekf_thesis")
+    ts = registry.settings_for("ekf_thesis")
+    ours = registry.make("ekf_thesis")
     ours.camera(0.0, 600.0, 600.0, 0.0, 0.0, 1.0, 0.01)
     n = 5000
     out["thesis_ours_predict_per_s"] = _best(

@@ -13,7 +13,7 @@ a flooder process sends 50k datagrams/s to 127.0.0.1 for FLOOD_S seconds (forged
 replays of one of our datagrams); then one client writes 1 MB of `{}\\n`. Figures: the longest gap
 between chassis commands (the board times out at 200 ms), IMU samples fused / sent, our camera
 poses fused / sent.
-Live view: live=True turns the Foxglove live view on (pi/live.py, 20 Hz) with a viewer connected and
+Live view: live=True turns the Foxglove live view on (pi/logs/live.py, 20 Hz) with a viewer connected and
 subscribed to every topic, reading as fast as it can (bench/live_viewer.py, its own process);
 mcap=True records MCAP as well. compare(): off and on in alternation (a shared machine is noisy):
 median, p99 and max of all the runs' frames pooled, and the best run's median.

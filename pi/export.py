@@ -7,7 +7,7 @@ tum   one pose a line, `t x y z qx qy qz qw` (s, metres, unit quaternion about +
       supervisor logged), camera (the fused camera poses at their capture time: arrival - age -
       cam_delay), truth (the simulator's ground truth: the MCAP's /truth topic or LOG.truth.csv),
       or a model name (ekf_thesis, vision_only, imu_only: a replay of the log's inputs).
-mcap  the whole log as an MCAP recording (pi/mcap_log.py), with the ground truth when there is one.
+mcap  the whole log as an MCAP recording (pi/logs/mcap_log.py), with the ground truth when there is one.
 csv   the thesis' event log, `time,event,d1,d2,d3`: EKF (x, y mm, theta rad), GPS (camera x, y mm,
       theta rad), IMU (ax, ay in mm/s^2 rotated into the table frame by the latest estimate's yaw,
       the IMU's yaw in rad); velocity commands are not in that format and are left out.
@@ -20,10 +20,10 @@ import sys
 
 import numpy as np
 
-from pi import models
-from pi.eventlog import read_log
+from pi.filters import registry
+from pi.logs import read_log
 
-ESTIMATORS = ("ekf", "camera", "truth") + tuple(m for m in models.MODELS if m != "ekf")
+ESTIMATORS = ("ekf", "camera", "truth") + tuple(m for m in registry.MODELS if m != "ekf")
 
 
 class ExportError(ValueError):
@@ -106,7 +106,7 @@ def export(path, fmt, out, estimator="ekf"):
         write_tum(out, rows)
         return len(rows)
     if fmt == "mcap":
-        from pi.mcap_log import write_log
+        from pi.logs.mcap_log import write_log
 
         try:
             truth = truth_of(log, path)

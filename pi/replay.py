@@ -1,6 +1,6 @@
 """Re-run an estimator on a recorded event log (host).
 
-    python -m pi.replay LOG [--model NAME (one of pi.models.MODELS)] [--config FILE]
+    python -m pi.replay LOG [--model NAME (one of pi.filters.registry.MODELS)] [--config FILE]
                             [--out CSV] [--plot PNG]
 
 With the log's own model and settings (the default) the replay must reproduce the logged EKF rows
@@ -14,19 +14,19 @@ import sys
 
 import numpy as np
 
-from pi import models
-from pi.eventlog import read_log
-from pi.runner import run
-from pi.settings import SettingsError, check_config, load_toml
+from pi.filters import registry
+from pi.filters.runner import run
+from pi.logs import read_log
+from pi.settings import SettingsError, load_toml
 
 
 def replay(log, model=None, overrides=None):
     """Estimates (t, x, y, theta) of model on the log's inputs."""
     name = model or log.model or "ekf"
     if overrides is None:  # the log's settings, or those the model shares with the log's model
-        overrides = log.settings if name == log.model else models.shared_settings(
+        overrides = log.settings if name == log.model else registry.shared_settings(
             name, log.model, log.settings)  # fmt: skip
-    return run(models.make(name, overrides), log.inputs)
+    return run(registry.make(name, overrides), log.inputs)
 
 
 def complete_steps(log, est):
@@ -52,10 +52,12 @@ def main(argv=None):
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     ap.add_argument("log", help="event log (.csv) or MCAP recording (.mcap) of a run")  # i18
-    ap.add_argument("--model", choices=models.MODELS, help="estimator to run (default: the log's)")
+    ap.add_argument(
+        "--model", choices=registry.MODELS, help="estimator to run (default: the log's)"
+    )
     ap.add_argument(
         "--config",
-        help="TOML file whose section of the model (pi.models) overrides (default: the log's settings)",
+        help="TOML file whose section of the model overrides (default: the log's settings)",
     )
     ap.add_argument("--out", help="write the new estimates as CSV (t, x, y, theta) (default: none)")
     ap.add_argument("--plot", help="write a PNG of logged vs replayed trajectories (default: none)")
@@ -75,12 +77,12 @@ def main(argv=None):
     if args.config:
         try:
             cfg = load_toml(args.config)
-            check_config(cfg)  # a misspelled section or key is an error, not ignored
+            registry.check_config(cfg)  # a misspelled section or key is an error, not ignored
         except SettingsError as e:
             print("replay: %s" % e, file=sys.stderr)
             return 2
         try:
-            overrides = models.overrides_of(args.model or log.model or "ekf", cfg) or {}
+            overrides = registry.overrides_of(args.model or log.model or "ekf", cfg) or {}
         except ValueError as e:
             print("replay: %s" % e, file=sys.stderr)
             return 2

@@ -3,7 +3,7 @@
 Read from one TOML file (`[filter]`, `[thesis]`, `[ukf]`, `[pf]`, `[supervisor]`, `[motion]`
 sections); a bad value fails at start with a message that names the section, the key and the allowed
 range; an unknown section or key fails naming the closest known one. check_config() checks every
-section whatever the model.
+section whatever the model (pi.filters.registry.check_config also checks the model's name).
 """
 
 import difflib
@@ -72,13 +72,13 @@ THESIS = (
     ("b_half", 0, 0, 1, "0/1", "0: B holds dt^2 as in the thesis; 1: dt^2/2"),
 )
 UKF = (
-    # The unscented filter (pi/ukf.py) also reads every [filter] setting (same model, same noises).
+    # The unscented filter (pi/filters/ukf.py) also reads every [filter] setting (same model, same noises).
     ("alpha", 1.0, 1e-3, 1.0, "", "sigma-point spread: sqrt(alpha^2 (N + kappa)) sigmas (N = 9 states)"),
     ("beta", 2.0, 0.0, 10.0, "", "prior-shape weight of the central point (2: Gaussian)"),
     ("kappa", 0.0, -8.0, 100.0, "", "secondary spread; lambda = alpha^2 (N + kappa) - N must exceed -N"),
 )
 PF = (
-    # The particle filter (pi/pf.py) also reads [filter]: the robot, the camera delay and sigmas, the
+    # The particle filter (pi/filters/pf.py) also reads [filter]: the robot, the camera delay and sigmas, the
     # horizon, the standstill detector and the initial sigmas.
     ("particles", 500, 20, 20000, "", "particles over x, y, theta (+ velocity, IMU yaw offset)"),
     ("seed", 1, 0, 2147483647, "", "random seed (a replay draws the same particles)"),
@@ -105,7 +105,7 @@ SUPERVISOR = (
     ("hmac_key_file", "", None, None, "", "file with the camera datagrams' shared key (python -m pi.keygen)"),
     ("insecure_udp", False, None, None, "", "true: accept unsigned poses (no key; trusted network only)"),
     ("max_pose_age_ms", 400.0, 1.0, 5000.0, "ms", "camera poses older than this are stale"),
-    ("model", "ekf", None, None, "", "estimator: a name in pi.models.MODELS (ekf, ukf, pf, ekf_thesis, ...)"),
+    ("model", "ekf", None, None, "", "estimator: ekf, ukf, pf, ekf_thesis, vision_only or imu_only"),
     ("log_dir", "logs", None, None, "", "event logs are written here, one file per start"),
     ("log_flush_s", 1.0, 0.05, 60.0, "s", "fsync the log at least this often"),
     ("cmd_hz", 50.0, 5.0, 500.0, "Hz", "chassis command rate"),
@@ -125,7 +125,7 @@ SUPERVISOR = (
     ("health_s", 5.0, 0.5, 600.0, "s", "period of the health summary line on stdout (the journal)"),
     ("camera_warn_s", 1.0, 0.1, 60.0, "s", "warn when our camera pose has been silent this long"),
     ("imu_warn_hz", 100.0, 1.0, 2000.0, "Hz", "warn when the IMU rate over the last second falls below this"),
-    # i18: live view and MCAP recordings (pi/live.py, pi/mcap_log.py)
+    # i18: live view and MCAP recordings (pi/logs/live.py, pi/logs/mcap_log.py)
     ("log_format", "csv", None, None, "", "csv | mcap | both: the event log's file format(s)"),
     ("live", 0, 0, 1, "0/1", "1: serve the Foxglove live view (needs the foxglove-sdk package)"),
     ("live_host", "0.0.0.0", None, None, "", "live view WebSocket address"),
@@ -198,8 +198,9 @@ def check_config(cfg):
             raise SettingsError(
                 "[%s] must be a section (a table of settings), not %r" % (name, value)
             )
-    for name in ("filter", "thesis", "ukf", "pf", "motion"):
-        section(SECTIONS[name], cfg.get(name), name)
+    for name, table in SECTIONS.items():
+        if name != "supervisor":
+            section(table, cfg.get(name), name)
     return supervisor_settings(cfg.get("supervisor"))
 
 
@@ -208,11 +209,8 @@ def motion_settings(overrides=None):
 
 
 def supervisor_settings(overrides=None):
-    from pi.models import MODELS  # pi.models builds on this module
-
+    """The [supervisor] section (its model's name is checked by pi.filters.registry.check_config)."""
     s = section(SUPERVISOR, overrides, "supervisor")
-    if s.model not in MODELS:
-        raise SettingsError("[supervisor] setting model must be one of %s" % ", ".join(MODELS))
     if s.log_format not in ("csv", "mcap", "both"):
         raise SettingsError("[supervisor] setting log_format must be csv, mcap or both")
     return s

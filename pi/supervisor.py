@@ -6,7 +6,7 @@ One thread, one select() loop. It reads the IMU stream and status of the lift/IM
 status of the chassis board (both UART, pyserial), sends velocity commands to the chassis at cmd_hz
 (what the robot program asked for, lapsing after cmd_timeout_s), receives camera poses on UDP
 (bad, stale, unauthenticated, replayed and foreign datagrams rejected with counted reasons), runs
-the filter at IMU rate, logs every input and estimate (pi.eventlog), and serves robot programs
+the filter at IMU rate, logs every input and estimate (pi.logs.eventlog), and serves robot programs
 through JSON lines on a local TCP port (pi/api.py holds the ops; see pi/client.py).
 
 Each loop turn serves the boards first, then at most UDP_PER_TURN datagrams, then at most
@@ -25,13 +25,15 @@ import socket
 import sys
 import time
 
-from pi import api, live, models, motion, motion_api
+from pi import api, motion, motion_api
 from pi.api import ApiError
-from pi.ekf import yaw_from_quaternion
+from pi.filters import registry
+from pi.filters.ekf import yaw_from_quaternion
+from pi.filters.runner import feed
 from pi.health import Health
 from pi.links import BoardPort, ClockMap
-from pi.runner import feed
-from pi.settings import SettingsError, check_config, load_toml, motion_settings
+from pi.logs import live
+from pi.settings import SettingsError, load_toml, motion_settings
 from portable import mecanum
 from protocol import datagram, schema
 from protocol.codec import as_dict
@@ -81,10 +83,10 @@ class Supervisor:
         sockets=False binds no UDP or API socket (the lockstep simulator calls datagram() and
         handle() itself)."""
         self.clock = clock
-        self.s = check_config(cfg)
+        self.s = registry.check_config(cfg)
         s = self.s
-        fs = models.from_config(s.model, cfg)
-        self.filter = models.get(s.model).build(fs)
+        fs = registry.from_config(s.model, cfg)
+        self.filter = registry.get(s.model).build(fs)
         key = read_key(s.hmac_key_file)
         if key is None and not s.insecure_udp:
             raise SettingsError(
@@ -107,8 +109,8 @@ class Supervisor:
         self.log_path = os.path.join(s.log_dir, "run-%s-%d.csv" % (stamp, os.getpid()))
         if os.path.exists(self.log_path):
             self.log_path = self.log_path[:-4] + "-%d.csv" % time.time_ns()
-        # i18: the CSV and/or MCAP log and the Foxglove live view, from settings (pi/live.py)
-        self.log, self.live = live.open_outputs(self, models.settings_dict(fs))
+        # i18: the CSV and/or MCAP log and the Foxglove live view, from settings (pi/logs/live.py)
+        self.log, self.live = live.open_outputs(self, registry.settings_dict(fs))
         self.sel = selectors.DefaultSelector()
         self.udp = self.api = None
         if sockets:
@@ -340,7 +342,7 @@ class Supervisor:
             vx, vy, wz = self._body_target(now)
             if self.motion.active is not None:  # motion (issue 16)
                 vx, vy, wz = self._motion_step(now, dt)
-            if s.stop_on_imu_loss and self._imu_lost(now) and models.get(s.model).uses_imu:
+            if s.stop_on_imu_loss and self._imu_lost(now) and registry.get(s.model).uses_imu:
                 vx = vy = wz = 0.0
             if self.usable(self.chassis) is None:
                 self.chassis.link.send(schema.CHASSIS_CMD, (vx, vy, wz))
@@ -551,7 +553,7 @@ class Supervisor:
             return "chassis link down (silent for %.1f s)" % (now - (seen or 0.0))
         if self.pose is None:
             return "lost pose (no estimate yet)"
-        if self._imu_lost(now) and models.get(self.s.model).uses_imu:
+        if self._imu_lost(now) and registry.get(self.s.model).uses_imu:
             return "lost pose (IMU silent)"
         flags = self.pose[5]
         if flags.get("degraded"):

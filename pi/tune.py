@@ -14,7 +14,7 @@ then L-BFGS-B with finite-difference gradients on all parameters (log scale for 
 has ground truth beside it (LOG.truth.csv, written by the simulator), the before/after table also
 shows the position RMSE, and --supervised minimises that instead.
 
---model: any model of pi.models with tunable settings (ekf, the default; ekf_thesis, whose Q and R
+--model: any model of pi.filters.registry with tunable settings (ekf, the default; ekf_thesis, whose Q and R
 are fitted by the same criterion on its own camera innovations). The output file has the model's
 section ([filter], [thesis]) that the supervisor's config takes as it is.
 """
@@ -28,10 +28,10 @@ import time
 
 import numpy as np
 
-from pi import models
-from pi.eventlog import read_log
+from pi.filters import registry
+from pi.filters.runner import errors, run
+from pi.logs import read_log
 from pi.progress import Progress
-from pi.runner import errors, run
 
 TOO_OLD_COST = 10.0  # NLL charged for a pose the filter could not fuse (behind its horizon)
 
@@ -52,7 +52,7 @@ class Problem:
         self.model = model
         self.names = names
         self.base = dict(base)
-        self.spec = models.get(model)
+        self.spec = registry.get(model)
         self.table = self.spec.tunable
         self.supervised = supervised
         self.evals = 0
@@ -93,7 +93,7 @@ class Problem:
         """Mean camera-innovation NLL (and position RMSE where there is truth) over logs."""
         nll, n, rmse = 0.0, 0, []
         for _path, log, truth in logs if logs is not None else self.logs:
-            f = models.make(self.model, settings)
+            f = registry.make(self.model, settings)
             est = run(f, log.inputs)
             if not np.all(np.isfinite(est)) or not np.all(np.isfinite(f.P)):
                 return float("inf"), None
@@ -188,7 +188,7 @@ def tune(problem, progress=print, maxiter=25):
 
 
 def write_params(path, model, settings, names, note):
-    section = models.section_of(model)
+    section = registry.section_of(model)
     with open(path, "w") as f:
         f.write(
             "# Tuned by `python -m pi.tune` (%s)\n# Copy this section into the supervisor's config.\n"
@@ -247,7 +247,7 @@ def main(argv=None):
     ap.add_argument(
         "--holdout", nargs="*", default=[], help="logs to report on, not trained on (default: none)"
     )
-    tunable = [m for m in models.MODELS if models.get(m).tunable]
+    tunable = [m for m in registry.MODELS if registry.get(m).tunable]
     ap.add_argument("--model", choices=tunable, default="ekf", help="(default: ekf)")
     ap.add_argument(
         "--params", help="comma-separated settings to tune (default: the model's usual set)"
@@ -293,7 +293,7 @@ def main(argv=None):
     except (OSError, ValueError) as e:
         print("tune: error: %s" % e, file=sys.stderr)
         return 2
-    spec = models.get(args.model)
+    spec = registry.get(args.model)
     table = spec.tunable
     names = args.params.split(",") if args.params else list(spec.tune_default)
     bad = [n for n in names if n not in table]
@@ -303,7 +303,7 @@ def main(argv=None):
             file=sys.stderr,
         )
         return 2
-    base = models.settings_dict(models.settings_for(args.model))
+    base = registry.settings_dict(registry.settings_for(args.model))
     if args.start:
         from pi.settings import load_toml
 

@@ -34,7 +34,7 @@ OUT = "out"
 
 def camera_from_log(log_path, cam_log, sc):
     """Realtime camera figures from the supervisor's CAMERA rows against the world's capture log."""
-    from pi.eventlog import read_log
+    from pi.logs import read_log
 
     log = read_log(log_path)
     caps = np.array([c[:4] for c in cam_log]).reshape(-1, 4)

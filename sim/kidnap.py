@@ -15,8 +15,8 @@ import sys
 
 import numpy as np
 
-from pi import models
-from pi.runner import errors, run
+from pi.filters import registry
+from pi.filters.runner import errors, run
 from sim.trajectory import Segment, events, generate
 
 PATH = [Segment(t=1.0), Segment(300, 0, 0, 1.5), Segment(t=4.5)]  # drive, stop, stand
@@ -56,17 +56,17 @@ def recovery_time(est, d, t_kidnap=T_KIDNAP, tol=30.0):
 def measure(name, seed, tol=30.0, jump=JUMP):
     """(recovery time s or None, the filter) of model name on the kidnap of seed."""
     d = kidnapped(seed, jump)
-    f = models.make(name)
+    f = registry.make(name)
     est = run(f, events(d))
     return recovery_time(est, d, tol=tol), f
 
 
 def table(seeds=(1, 2, 3), tol=30.0, jump=1000.0):
-    """(markdown table, {model: [recovery s or None per seed]}) of every model of pi.models."""
+    """(markdown table, {model: [recovery s or None per seed]}) of every model of pi.filters.registry."""
     lines = ["| estimator | " + " | ".join("seed %d: recovered after s" % s for s in seeds)
              + " | how |", "|---|" + "---|" * (len(seeds) + 1)]  # fmt: skip
     out = {}
-    for name in models.MODELS:
+    for name in registry.MODELS:
         cells, how, out[name] = [], "", []
         for seed in seeds:
             t, f = measure(name, seed, tol, (jump, 0.0))

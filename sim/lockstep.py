@@ -9,7 +9,7 @@ commands the chassis. Faster than real time.
 import os
 import time
 
-from pi import models
+from pi.filters import registry
 from pi.links import BoardPort
 from pi.supervisor import Supervisor
 from sim import events
@@ -66,7 +66,7 @@ def supervisor_config(sc, log_dir):
             "insecure_udp": True,
             "log_format": "both",  # an MCAP recording beside the CSV
         },  # fmt: skip
-        models.section_of("ekf"): filt,  # the supervisor runs the default filter
+        registry.section_of("ekf"): filt,  # the supervisor runs the default filter
         "motion": dict(sc["motion"]),
     }
 

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from pi.runner import errors
+from pi.filters.runner import errors
 from sim.scenario import stop_times
 
 

@@ -10,13 +10,14 @@ import time
 
 import numpy as np
 
-from pi import models, replay
-from pi.eventlog import read_log
+from pi import replay
+from pi.filters import registry
+from pi.logs import read_log
 from pi.plots import trajectory_plot
 from sim.metrics import error_series, estimator_metrics, motion_metrics
 from sim.scenario import duration
 
-ESTIMATORS = models.MODELS  # the first (ekf) ran live; the others are replays of its log
+ESTIMATORS = registry.MODELS  # the first (ekf) ran live; the others are replays of its log
 
 # When a realtime run's figures are the stack's, not the machine's (see conditions()).
 MIN_RATE_FRACTION = 0.85  # IMU samples and camera poses: at least this share of their rates

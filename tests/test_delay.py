@@ -7,10 +7,10 @@ import os
 import numpy as np
 import pytest
 
-from pi import models
-from pi.ekf import Ekf
-from pi.eventlog import read_log
-from pi.runner import feed, run
+from pi.filters import registry
+from pi.filters.ekf import Ekf
+from pi.filters.runner import feed, run
+from pi.logs import read_log
 from pi.settings import filter_settings
 from sim import lockstep, scenario
 from sim.trajectory import Segment, events, generate
@@ -181,7 +181,7 @@ def test_a_phone_230ms_45ms_jitter_delay_80ms_off_is_learnt(tmp_path, cam_delay)
     # seeds 1-10 and 14: learnt 3.4-11.4 mm, learnt / known 0.76-1.88, median 1.14; 22 mm before
     # the delay was learnt at all, issue 14).
     rmse = float(np.sqrt(np.mean(err[moving] ** 2)))
-    known = models.make(log.model or "ekf", dict(log.settings, delay_learn=0, cam_delay=truth))
+    known = registry.make(log.model or "ekf", dict(log.settings, delay_learn=0, cam_delay=truth))
     err0, moving0 = _errors(run(known, log.inputs), truth_xy)
     rmse0 = float(np.sqrt(np.mean(err0[moving0] ** 2)))
     assert rmse <= 2.0 * rmse0, (rmse, rmse0)
@@ -192,7 +192,7 @@ def test_a_phone_230ms_45ms_jitter_delay_80ms_off_is_learnt(tmp_path, cam_delay)
 
 def _replayed(log):
     """The supervisor's filter, replayed on its log (pi.replay reproduces it exactly)."""
-    f = models.make(log.model or "ekf", log.settings)
+    f = registry.make(log.model or "ekf", log.settings)
     run(f, log.inputs)
     return f
 

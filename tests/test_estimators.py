@@ -5,13 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from pi import ekf_model as M
-from pi import models
-from pi import state as S
-from pi.pf import systematic_resample
-from pi.runner import errors, run
+from pi.filters import process as M
+from pi.filters import registry
+from pi.filters import state as S
+from pi.filters.pf import systematic_resample
+from pi.filters.runner import errors, run
+from pi.filters.ukf import mean_of, sigma_points, transition_points, weights
 from pi.settings import SettingsError, check_config
-from pi.ukf import mean_of, sigma_points, transition_points, weights
 from sim import kidnap
 from sim.trajectory import Segment, events, generate
 
@@ -21,31 +21,33 @@ FORWARD = [Segment(t=1.0), Segment(400, 0, 0, 4.475), Segment(t=2.0)]  # the the
 
 
 def _rmse(name, d, overrides=None):
-    f = models.make(name, overrides)
+    f = registry.make(name, overrides)
     est = run(f, events(d))
     pos, yaw = errors(est, d["t"], d["truth"])
     return float(np.sqrt(np.mean(pos**2))), f, est
 
 
 def test_the_models_table_lists_them_with_their_sections():
-    assert {"ekf", "ukf", "pf", "ekf_thesis", "vision_only"} <= set(models.MODELS)
-    assert models.section_of("ukf") == "ukf" and models.section_of("pf") == "pf"
+    assert {"ekf", "ukf", "pf", "ekf_thesis", "vision_only"} <= set(registry.MODELS)
+    assert registry.section_of("ukf") == "ukf" and registry.section_of("pf") == "pf"
     cfg = {
         "filter": {"cam_delay": 0.2, "imu_x": 90.0},
         "ukf": {"alpha": 0.5},
         "pf": {"particles": 64},
     }
-    u, p = models.from_config("ukf", cfg), models.from_config("pf", cfg)
+    u, p = registry.from_config("ukf", cfg), registry.from_config("pf", cfg)
     assert (u.cam_delay, u.imu_x, u.alpha) == (0.2, 90.0, 0.5)  # [filter] and [ukf] both read
     assert (p.cam_delay, p.particles) == (0.2, 64)
-    assert models.make("pf", {"particles": 64}).n == 64
+    assert registry.make("pf", {"particles": 64}).n == 64
     with pytest.raises(SettingsError, match=r"\[pf\] setting particles"):
         check_config({"pf": {"particles": 5}})
     with pytest.raises(SettingsError, match=r"\[ukf\] unknown setting 'alpah'.*alpha"):
         check_config({"ukf": {"alpah": 0.5}})
     with pytest.raises(SettingsError, match=r"\[filter\] setting gate"):
-        models.settings_for("ukf", {"gate": -1.0})
-    assert check_config({"supervisor": {"model": "pf"}}).model == "pf"
+        registry.settings_for("ukf", {"gate": -1.0})
+    assert registry.check_config({"supervisor": {"model": "pf"}}).model == "pf"
+    with pytest.raises(SettingsError, match=r"model must be one of ekf, ekf_thesis, ukf, pf"):
+        registry.check_config({"supervisor": {"model": "kalman"}})
 
 
 @pytest.mark.parametrize("path,seed", [(COMPLEX, 1), (FORWARD, 4)])
@@ -79,15 +81,15 @@ def test_the_pf_recovers_from_a_1m_kidnap_within_1s_where_the_ekf_needs_reinit_a
     # Without its counter (reinit_after as pi.tune sets it) the EKF stays lost; the PF does not
     # need one.
     d = kidnap.kidnapped(1)
-    est = run(models.make("ekf", {"reinit_after": 1000}), events(d))
+    est = run(registry.make("ekf", {"reinit_after": 1000}), events(d))
     assert kidnap.recovery_time(est, d) is None
 
 
 def test_the_pf_is_seeded_a_replay_draws_the_same_particles_another_seed_does_not():
     d = generate([Segment(t=0.5), Segment(300, 100, 0.5, 1.5), Segment(t=0.5)], seed=3)
-    a = run(models.make("pf"), events(d))
-    b = run(models.make("pf"), events(d))
-    c = run(models.make("pf", {"seed": 2}), events(d))
+    a = run(registry.make("pf"), events(d))
+    b = run(registry.make("pf"), events(d))
+    c = run(registry.make("pf", {"seed": 2}), events(d))
     assert np.array_equal(a, b) and not np.array_equal(a, c)
 
 

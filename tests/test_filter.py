@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from pi.baselines import ImuOnly, VisionOnly
-from pi.ekf import Ekf, yaw_from_quaternion
-from pi.runner import errors, run
+from pi.filters.baselines import ImuOnly, VisionOnly
+from pi.filters.ekf import Ekf, yaw_from_quaternion
+from pi.filters.runner import errors, run
+from pi.filters.thesis import ThesisEkf
 from pi.settings import filter_settings, thesis_settings
-from pi.thesis import ThesisEkf
 from sim.trajectory import Segment, events, generate
 
 FORWARD = [Segment(t=1.0), Segment(400, 0, 0, 4.475), Segment(t=2.0)]  # the thesis' 1790 mm

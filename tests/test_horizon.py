@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from pi.ekf import Ekf
-from pi.horizon import Accumulator, Buffers
+from pi.filters.ekf import Ekf
+from pi.filters.horizon import Accumulator, Buffers
 from pi.settings import filter_settings
 
 

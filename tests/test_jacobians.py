@@ -1,10 +1,10 @@
-"""Finite-difference checks of every Jacobian of the default filter's model (pi/ekf_model.py)."""
+"""Finite-difference checks of every Jacobian of the default filter's model (pi/filters/process.py)."""
 
 import numpy as np
 import pytest
 
-from pi import ekf_model as M
-from pi import state as S
+from pi.filters import process as M
+from pi.filters import state as S
 from pi.settings import filter_settings
 
 R_IMU = np.array([120.0, 140.0])

@@ -43,8 +43,8 @@ def test_a_bumped_mast_is_seen_at_the_next_frame_not_the_next_recheck(table_chec
 
 @pytest.mark.parametrize("step", [1.2, -2.5])
 def test_an_imu_yaw_reference_reset_does_not_move_the_estimate(step):
-    from pi.ekf import Ekf
-    from pi.runner import errors, run
+    from pi.filters.ekf import Ekf
+    from pi.filters.runner import errors, run
     from pi.settings import filter_settings
     from sim.trajectory import Segment, events, generate
 

@@ -223,8 +223,8 @@ def test_good_requests_parse_to_goals_with_their_limits():
 
 
 def test_goto_segments_of_the_ideal_stream_generator_run_the_controller_closed_loop():
-    from pi import models
-    from pi.runner import run
+    from pi.filters import registry
+    from pi.filters.runner import run
     from sim.trajectory import Goto, Segment, events, generate
 
     segs = [Segment(t=1.0), Goto(1400.0, 900.0, 0.6, t=8.0), Goto(waypoints=[(1800, 900, 0.6),
@@ -233,7 +233,7 @@ def test_goto_segments_of_the_ideal_stream_generator_run_the_controller_closed_l
     assert segs[1].outcome["state"] == "arrived" and segs[2].outcome["state"] == "arrived"
     x, y, th = d["truth"][-1]
     assert math.hypot(x - 1900, y - 1300) <= MS.pos_tol and abs(motion.wrap(th - 1.5)) <= MS.yaw_tol
-    est = run(models.make("ekf", {"imu_x": 120.0, "imu_y": 140.0}), events(d))
+    est = run(registry.make("ekf", {"imu_x": 120.0, "imu_y": 140.0}), events(d))
     assert math.hypot(est[-1, 1] - x, est[-1, 2] - y) < 5.0  # the streams are consistent with it
 
 

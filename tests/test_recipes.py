@@ -189,7 +189,7 @@ def test_demo_conditions_say_when_a_run_is_not_representative(two_logs):
     assert all(ok for ok, _t in report.conditions(quiet, expected))
     assert not all(ok for ok, _t in report.conditions(dict(quiet, delay_ms=230.0), expected))
     # Rates from a real log: lockstep runs deliver every IMU sample and camera pose.
-    from pi.eventlog import read_log
+    from pi.logs import read_log
 
     ts = [t for t, _k, _r in read_log(two_logs[1]).inputs]
     imu_hz, cam_hz, age_ms = report.input_rates(two_logs[1], ts[0], ts[-1])

@@ -3,9 +3,11 @@
 import numpy as np
 import pytest
 
-from pi import models, replay
-from pi.eventlog import EventLog, read_log
-from pi.runner import UnknownKind, run
+from pi import replay
+from pi.filters import registry
+from pi.filters.runner import UnknownKind, run
+from pi.logs import read_log
+from pi.logs.eventlog import EventLog
 from sim.trajectory import Segment, events, generate
 
 PATH = [Segment(t=0.5), Segment(300, 100, 0.5, 2.0), Segment(t=1.0)]
@@ -13,9 +15,9 @@ PATH = [Segment(t=0.5), Segment(300, 100, 0.5, 2.0), Segment(t=1.0)]
 
 def _logged_run(tmp_path, model):
     d = generate(PATH, seed=21)
-    filt = models.make(model)
+    filt = registry.make(model)
     path = tmp_path / ("%s.csv" % model)
-    log = EventLog(str(path), model, models.settings_dict(filt.s))
+    log = EventLog(str(path), model, registry.settings_dict(filt.s))
     est = run(filt, events(d), log=log)
     log.close()
     return path, est
@@ -35,16 +37,18 @@ def test_replay_reproduces_the_logged_estimates_bit_for_bit(tmp_path):
 def test_another_model_replays_a_log_with_the_settings_it_shares_with_the_logs_model(tmp_path):
     d = generate(PATH, seed=21)
     path = tmp_path / "ekf.csv"
-    filt = models.make("ekf", {"cam_delay": 0.15, "imu_x": 100.0})
-    log = EventLog(str(path), "ekf", models.settings_dict(filt.s))
+    filt = registry.make("ekf", {"cam_delay": 0.15, "imu_x": 100.0})
+    log = EventLog(str(path), "ekf", registry.settings_dict(filt.s))
     run(filt, events(d), log=log)
     log.close()
     log = read_log(str(path))
     for name in ("ukf", "pf"):  # [filter] is theirs too: the EKF's robot and delay carry over
-        shared = models.shared_settings(name, "ekf", log.settings)
+        shared = registry.shared_settings(name, "ekf", log.settings)
         assert shared["cam_delay"] == 0.15 and shared["imu_x"] == 100.0
-        assert np.array_equal(replay.replay(log, name), run(models.make(name, shared), log.inputs))
-    assert models.shared_settings("ekf_thesis", "ekf", log.settings) == {}
+        assert np.array_equal(
+            replay.replay(log, name), run(registry.make(name, shared), log.inputs)
+        )
+    assert registry.shared_settings("ekf_thesis", "ekf", log.settings) == {}
 
 
 def test_replay_with_other_settings_differs_and_says_so(tmp_path, capsys):
@@ -92,12 +96,12 @@ def test_the_runner_refuses_an_unknown_input_kind():
     stream = events(d)
     cam = next(e for e in stream if e[1] == "camera")
     bad = [(cam[0], "cam", cam[2])]  # the camera pose's old runner name: not guessed any more
-    filt = models.make("ekf")
+    filt = registry.make("ekf")
     with pytest.raises(UnknownKind, match="cam"):
         run(filt, bad)
     refused = {}
-    clean = run(models.make("ekf"), stream, refused=refused)
-    mixed = run(models.make("ekf"), stream[:500] + bad * 3 + stream[500:], refused=refused)
+    clean = run(registry.make("ekf"), stream, refused=refused)
+    mixed = run(registry.make("ekf"), stream[:500] + bad * 3 + stream[500:], refused=refused)
     assert refused == {"cam": 3}
     assert np.array_equal(clean, mixed)  # the refused rows changed nothing
 

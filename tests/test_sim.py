@@ -119,15 +119,15 @@ def test_tuning_recovers_the_camera_delay_from_logs_alone(tmp_path):
     assert abs(tuned["cam_delay"] - 0.155) < 0.010
     hold = tune._load([logs[2]])
     prob = tune.Problem(hold, "ekf", [], {})
-    from pi import models
+    from pi.filters import registry
 
-    true_settings = models.settings_dict(models.settings_for("ekf", {"cam_delay": 0.155}))
+    true_settings = registry.settings_dict(registry.settings_for("ekf", {"cam_delay": 0.155}))
     _nll, rmse_true = prob.evaluate(true_settings)
     merged = dict(true_settings)
     merged.update(tuned)
     _nll, rmse_tuned = prob.evaluate(merged)
-    start_settings = models.settings_dict(
-        models.settings_for("ekf", tomllib.loads(start.read_text())["filter"])
+    start_settings = registry.settings_dict(
+        registry.settings_for("ekf", tomllib.loads(start.read_text())["filter"])
     )
     _nll, rmse_start = prob.evaluate(start_settings)
     # The holdout's RMSE with the tuned settings against the true ones, over the training seeds 7-10
@@ -157,13 +157,13 @@ def test_tuning_reports_a_corrupt_row_and_never_gives_nan(tmp_path, capsys):
 
     vals = tomllib.loads(out.read_text())["filter"]
     assert all(np.isfinite(v) for v in vals.values())
-    from pi import models
-    from pi.eventlog import read_log
-    from pi.runner import run
+    from pi.filters import registry
+    from pi.filters.runner import run
+    from pi.logs import read_log
 
-    s = models.settings_dict(models.settings_for("ekf"))
+    s = registry.settings_dict(registry.settings_for("ekf"))
     s.update(vals)
-    f = models.make("ekf", s)
+    f = registry.make("ekf", s)
     run(f, read_log(log).inputs)
     assert np.all(np.isfinite(f.P)) and np.all(np.linalg.eigvalsh(f.P) > 0)
 

@@ -5,25 +5,26 @@ import tomllib
 import numpy as np
 import pytest
 
-from pi import models, tune
-from pi.eventlog import EventLog
-from pi.runner import run
+from pi import tune
+from pi.filters import registry
+from pi.filters.runner import run
+from pi.logs.eventlog import EventLog
 from sim.trajectory import Segment, events, generate
 
 PATH = [Segment(t=0.5), Segment(300, 100, 0.5, 2.0), Segment(0, -250, 0, 1.5), Segment(t=0.5)]
 
 
 def _log(tmp_path, seed):
-    filt = models.make("ekf")
+    filt = registry.make("ekf")
     path = tmp_path / ("run%d.csv" % seed)
-    log = EventLog(str(path), "ekf", models.settings_dict(filt.s))
+    log = EventLog(str(path), "ekf", registry.settings_dict(filt.s))
     run(filt, events(generate(PATH, seed=seed)), log=log)
     log.close()
     return str(path)
 
 
 def test_the_thesis_model_has_a_likelihood():
-    f = models.make("ekf_thesis")
+    f = registry.make("ekf_thesis")
     run(f, events(generate(PATH, seed=3)))
     assert f.nll_count > 50 and np.isfinite(f.nll)
 
@@ -36,8 +37,8 @@ def test_tuning_the_thesis_model_changes_q_r_and_lowers_its_loss(tmp_path):
     assert tune.main(argv) == 0
     assert png.stat().st_size > 1000
     tuned = tomllib.loads(out.read_text())["thesis"]
-    default = models.settings_dict(models.settings_for("ekf_thesis"))
-    assert set(tuned) == set(models.get("ekf_thesis").tune_default)
+    default = registry.settings_dict(registry.settings_for("ekf_thesis"))
+    assert set(tuned) == set(registry.get("ekf_thesis").tune_default)
     assert any(abs(tuned[k] / default[k] - 1.0) > 0.05 for k in tuned), tuned
     prob = tune.Problem(tune._load(logs), "ekf_thesis", [], default)
     before, _ = prob.evaluate(default)

@@ -22,9 +22,9 @@ import pickle
 
 import numpy as np
 
-from pi import models
-from pi.eventlog import read_log
-from pi.runner import run
+from pi.filters import registry
+from pi.filters.runner import run
+from pi.logs import read_log
 from sim import lockstep, scenario
 from sim.metrics import estimator_metrics
 
@@ -57,7 +57,7 @@ def replay(log_path, over, steps=None):
     """EKF estimates (t, x, y, theta) and (t, learnt delay s) on the log with these settings; steps
     (a list) gets the delay steps the filter declared."""
     log = read_log(log_path)
-    f = models.make("ekf", dict(log.settings, **over))
+    f = registry.make("ekf", dict(log.settings, **over))
     dl = []
     est = run(f, log.inputs, on_output=lambda t, pose: dl.append((t, f.delay()[0])))
     if steps is not None:

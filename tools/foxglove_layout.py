@@ -5,14 +5,14 @@
 In the Foxglove app: Layouts, Import from file. The panels: the 3-D table (scene, robot, camera
 poses, opponents, motion targets), the camera residual and gating, sigmas, delay and rates, link
 health, the log. The file is generated so that it names only topics and fields the live view
-publishes (pi/scene.py); tests/test_live.py checks that the committed file is this output.
+publishes (pi/logs/scene.py); tests/test_live.py checks that the committed file is this output.
 """
 
 import argparse
 import json
 import pathlib
 
-from pi import scene
+from pi.logs import scene
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 OUT = ROOT / "deploy" / "foxglove-layout.json"

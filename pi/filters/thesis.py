@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from pi.ekf import Filter, wrap
+from pi.filters.ekf import Filter, wrap
 
 X, Y, TH, VX, VY = range(5)
 

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from pi.ekf import Filter, wrap
+from pi.filters.ekf import Filter, wrap
 
 
 class VisionOnly(Filter):

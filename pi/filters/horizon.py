@@ -1,6 +1,6 @@
 """The fusion horizon's bookkeeping: time-ordered input buffers and the IMU accumulator (host).
 
-The EKF (pi/ekf.py) runs a fixed delay behind the newest IMU sample; inputs wait here until its
+The EKF (pi/filters/ekf.py) runs a fixed delay behind the newest IMU sample; inputs wait here until its
 time reaches theirs. Pure data structures, no filter math.
 """
 

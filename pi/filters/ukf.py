@@ -1,10 +1,10 @@
 """The unscented filter: the EKF's state, measurements, delayed horizon and output predictor, with
 the unscented transform in place of the linearisation (host, numpy).
 
-Ukf is Ekf (pi/ekf.py) with its four math hooks replaced: the scheduler, the buffers, the gating,
+Ukf is Ekf (pi/filters/ekf.py) with its four math hooks replaced: the scheduler, the buffers, the gating,
 the re-initialisation and the output predictor are the EKF's. Predict: 2N+1 sigma points of (x, P)
-go through the model's transition f (pi/ekf_model.py, no Jacobian used), their weighted mean and
-spread plus Q are the new (x, P). Update: each measurement function of pi/ekf_model.py gives the
+go through the model's transition f (pi/filters/process.py, no Jacobian used), their weighted mean and
+spread plus Q are the new (x, P). Update: each measurement function of pi/filters/process.py gives the
 residual z - h(X_i) at every sigma point (its R from the mean); mean residual, S = P_yy + R, P_xy,
 K = P_xy S^-1. Angles (theta, psi, and the angle rows of a residual) are averaged as wrapped
 differences from the central point, so a spread across +-pi averages to the right side.
@@ -15,10 +15,10 @@ import math
 
 import numpy as np
 
-from pi import ekf_model as M
-from pi import state as S
-from pi.ekf import Ekf
-from pi.ekf_model import wrap
+from pi.filters import process as M
+from pi.filters import state as S
+from pi.filters.ekf import Ekf
+from pi.filters.process import wrap
 
 _ANGLES = (S.TH, S.PSI)  # state rows that are angles
 # The residual rows of each measurement that are angles (wrapped when averaged).
@@ -100,7 +100,7 @@ def transition_points(X, dt, ax, ay):
 
 
 class Ukf(Ekf):
-    """Unscented filter. s: the [filter] settings and the [ukf] ones (pi.models.settings_for('ukf'))."""
+    """Unscented filter. s: the [filter] and [ukf] settings (registry.settings_for('ukf'))."""
 
     name = "ukf"
 

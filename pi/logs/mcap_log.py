@@ -2,7 +2,7 @@
 
 Every filter input and estimate is one JSON message, floats written with repr() as in the CSV log,
 so a replay from the MCAP file reproduces the estimates bit for bit; `seq` keeps the order in which
-the supervisor fed the filter. The live view's topics (Foxglove's well-known schemas, pi/scene.py)
+the supervisor fed the filter. The live view's topics (Foxglove's well-known schemas, pi/logs/scene.py)
 go in the same file at live_hz, so a run opens in Foxglove as it was. Needs the `mcap` package
 (pure Python; lz4 for the chunks); nothing here imports foxglove-sdk.
 
@@ -187,7 +187,7 @@ class Tee:
 
 
 def read_mcap(path):
-    """Parse an MCAP recording into a pi.eventlog.Log (inputs in feed order, estimates, truth).
+    """Parse an MCAP recording into a pi.logs.eventlog.Log (inputs in feed order, estimates, truth).
 
     One pass over the records in file order. A file cut short (power loss before the summary) is
     read up to its last whole chunk and the cut reported in log.problems; a bad message is reported
@@ -197,7 +197,7 @@ def read_mcap(path):
     from mcap.records import Channel, Message, Metadata
     from mcap.stream_reader import StreamReader
 
-    from pi.eventlog import Log
+    from pi.logs.eventlog import Log
 
     log = Log()
     log.truth = []

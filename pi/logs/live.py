@@ -5,7 +5,7 @@
 
 The Publisher watches the filter's inputs and estimates (it is one more member of the log Tee that
 runner.feed writes to) and, at live_hz from the supervisor's periodic work, builds the scene, the
-pose, the frame transform, the diagnostics and log lines (pi/scene.py) for its sinks: the WebSocket
+pose, the frame transform, the diagnostics and log lines (pi/logs/scene.py) for its sinks: the WebSocket
 server of foxglove-sdk (a Rust thread; each viewer has a queue of live_backlog messages and a slow
 viewer loses the oldest, the loop never waits for it) and the MCAP recording. When no viewer is
 subscribed and nothing is recorded nothing is built. foxglove-sdk is imported only when live = 1.
@@ -16,17 +16,15 @@ import os
 import time
 from collections import deque
 
-from pi import scene
-from pi.eventlog import EventLog
-from pi.mcap_log import McapLog, Tee, dumps, json_schema
+from pi.logs import scene
+from pi.logs.eventlog import EventLog
+from pi.logs.mcap_log import McapLog, Tee, dumps, json_schema
 from pi.settings import SettingsError
 
 HISTORY_S = 2.0  # s of estimates kept to compare camera poses with
 CAMERAS_SHOWN = 10
-DEFAULT_FIELD = os.path.join(
-    os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "vision_server", "fields",
-    "eurobot2025.toml",
-)  # fmt: skip
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository
+DEFAULT_FIELD = os.path.join(ROOT, "vision_server", "fields", "eurobot2025.toml")
 
 
 class FoxgloveSink:

@@ -26,7 +26,7 @@ import time
 HEADER = "# holonomic-loc event log v1"
 COLUMNS = "time,event,d1,d2,d3,d4,d5,d6"
 INPUT_WIDTH = {"IMU": 3, "CMD": 3, "CAMERA": 6, "GPS": 6, "EKF": 3, "DELAY": 2}
-# Log event -> input kind of pi.runner (GPS: the camera pose's name in old logs).
+# Log event -> input kind of pi.filters.runner (GPS: the camera pose's name in old logs).
 KIND = {"IMU": "imu", "CMD": "cmd", "CAMERA": "camera", "GPS": "camera"}
 
 
@@ -92,12 +92,8 @@ class Log:
         self.cut = False  # the last line has no newline: the writer was stopped mid-row
 
 
-def read_log(path):
-    """Parse a log; a corrupt row is reported (line number, reason) and skipped, the rest kept."""
-    if str(path).endswith(".mcap"):  # i18: an MCAP recording (pi/mcap_log.py)
-        from pi.mcap_log import read_mcap
-
-        return read_mcap(path)
+def read_csv(path):
+    """Parse a CSV log; a corrupt row is reported (line number, reason) and skipped, the rest kept."""
     log = Log()
     with open(path, encoding="ascii", errors="replace") as f:
         for n, line in enumerate(f, 1):

@@ -4,12 +4,13 @@ Each row of MODELS is a Model; everything that picks an estimator by name (the s
 pi.tune, the simulator's report, the benches) goes through here, so a new estimator is one row.
 """
 
-from pi.baselines import ImuOnly, VisionOnly
-from pi.ekf import Ekf
-from pi.pf import ParticleFilter
-from pi.settings import FILTER, PF, SECTIONS, THESIS, UKF, section
-from pi.thesis import ThesisEkf
-from pi.ukf import Ukf
+from pi import settings
+from pi.filters.baselines import ImuOnly, VisionOnly
+from pi.filters.ekf import Ekf
+from pi.filters.pf import ParticleFilter
+from pi.filters.thesis import ThesisEkf
+from pi.filters.ukf import Ukf
+from pi.settings import FILTER, PF, SECTIONS, THESIS, UKF, SettingsError, section
 from portable.settings import Settings
 
 
@@ -74,6 +75,15 @@ def get(name):
         return BY_NAME[name]
     except KeyError:
         raise ValueError("unknown model %r (one of %s)" % (name, ", ".join(MODELS))) from None
+
+
+def check_config(cfg):
+    """pi.settings.check_config (every section and key) and the [supervisor] model a known name;
+    the supervisor settings. Raises SettingsError."""
+    s = settings.check_config(cfg)
+    if s.model not in MODELS:
+        raise SettingsError("[supervisor] setting model must be one of %s" % ", ".join(MODELS))
+    return s
 
 
 def section_of(name):

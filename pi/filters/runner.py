@@ -44,7 +44,7 @@ def feed(filt, kind, row, log=None):
 def run(filt, stream, on_output=None, log=None, refused=None):
     """Feed (t, kind, row) events to filt; returns an array of (t, x, y, theta) after each IMU row.
 
-    on_output(t, pose) is called after each IMU sample; log (a pi.eventlog.EventLog) gets every
+    on_output(t, pose) is called after each IMU sample; log (a pi.logs.eventlog.EventLog) gets every
     input and estimate. An event of unknown kind raises UnknownKind, or with refused (a dict) is
     counted there by kind and skipped.
     """

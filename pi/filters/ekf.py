@@ -9,7 +9,7 @@ time reaches theirs.
 An output predictor integrates each IMU sample at once from the EKF's latest estimate and is
 corrected to it after every EKF step, so the pose is current at IMU rate.
 
-Model (state in pi/state.py, at the IMU's point):
+Model (state in pi/filters/state.py, at the IMU's point):
   predict (ekf_hz, IMU averaged):  a = R(th) (a_imu - b)                       table frame, mm/s^2
       p += v dt + a dt^2/2,  v += a dt,  th += om dt;  om, b, psi random walks
   updates:
@@ -21,20 +21,20 @@ Every update is a Joseph-form update; innovation angles are wrapped; P is kept s
 A camera pose is gated by its Mahalanobis distance; after reinit_after rejections in a row the
 filter trusts the camera and re-initialises.
 
-Where things live: the model (f, F, Q and each measurement's (residual, H, R)) in pi/ekf_model.py,
-the input buffers and IMU accumulator in pi/horizon.py, the output predictor in pi/output.py; Ekf
-here schedules them.
+Where things live, in this package: the model (f, F, Q and each measurement's (residual, H, R)) in
+process.py, the input buffers and IMU accumulator in horizon.py, the output predictor in
+predictor.py; Ekf here schedules them.
 """
 
 import math
 
 import numpy as np
 
-from pi import ekf_model as M
-from pi import state as S
-from pi.ekf_model import wrap
-from pi.horizon import Accumulator, Buffers
-from pi.output import PX, PY, OutputPredictor
+from pi.filters import process as M
+from pi.filters import state as S
+from pi.filters.horizon import Accumulator, Buffers
+from pi.filters.predictor import PX, PY, OutputPredictor
+from pi.filters.process import wrap
 
 __all__ = ("Ekf", "Filter", "wrap", "yaw_from_quaternion")
 _TWO_PI = 2.0 * math.pi
@@ -456,9 +456,9 @@ class Ekf(Filter):
             self._q, self._q_dt = M.process_noise(dt, self.s), dt
         self.P = F @ self.P @ F.T + self._q
 
-    # ---- measurement hooks: the EKF's linearised math (pi/ukf.py replaces these four) ----------
+    # ---- measurement hooks: the EKF's linearised math (pi/filters/ukf.py replaces these four) ----------
     def _measure(self, fn, args):
-        """Fuse measurement fn(x, *args) -> (residual, H, R) of pi/ekf_model.py."""
+        """Fuse measurement fn(x, *args) -> (residual, H, R) of pi/filters/process.py."""
         self._update(*fn(self.x, *args))
 
     def _measure_scalar(self, fn, args):

@@ -1,7 +1,7 @@
 """The particle filter: particles over the IMU point's position, the yaw, the velocity and the IMU
 yaw offset, at the EKF's delayed horizon with its output predictor (host, numpy, vectorised).
 
-ParticleFilter is Ekf's scheduler (pi/ekf.py: buffers, horizon, standstill detector, output
+ParticleFilter is Ekf's scheduler (pi/filters/ekf.py: buffers, horizon, standstill detector, output
 predictor) with its own math at each step:
   proposal (every 1/ekf_hz at the horizon; IMU acceleration averaged, IMU yaw, commanded twist):
       theta_i = wrap(yaw_imu + psi_i)                  psi_i a random walk (psi_walk)
@@ -16,7 +16,7 @@ predictor) with its own math at each step:
       below that of a collapse_sigma offset; after inject_after unexplained poses in a row, inject_frac
       of the particles are re-drawn around the camera pose (velocity: the commanded one) and that
       pose weighs them, so the cloud moves to the pose in one step (sensor resetting).
-The published state x (9, pi/state.py) is the particles' weighted mean, P their weighted covariance
+The published state x (9, pi/filters/state.py) is the particles' weighted mean, P their weighted covariance
 (omega: the commanded yaw rate; bias: b), so pose(), the output predictor and the flags are the
 EKF's. The random generator is seeded (seed): the same inputs give the same particles (replay).
 """
@@ -25,8 +25,8 @@ import math
 
 import numpy as np
 
-from pi import state as S
-from pi.ekf import MAX_STEP, Ekf
+from pi.filters import state as S
+from pi.filters.ekf import MAX_STEP, Ekf
 
 PPX, PPY, PTH, PVX, PVY, PPSI = range(6)  # particle rows: mm, mm, rad, mm/s, mm/s, rad
 _ROWS = (S.PX, S.PY, S.TH, S.VX, S.VY, S.PSI)  # where each row goes in the published state
@@ -47,7 +47,7 @@ def systematic_resample(w, u0):
 
 
 class ParticleFilter(Ekf):
-    """Particle filter. s: the [filter] settings and the [pf] ones (pi.models.settings_for('pf'))."""
+    """Particle filter. s: the [filter] settings and the [pf] ones (pi.filters.registry.settings_for('pf'))."""
 
     name = "pf"
 

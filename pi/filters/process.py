@@ -1,18 +1,18 @@
 """The default filter's model, pure: process f(x) with its Jacobian F and noise Q, and every
-measurement as a function returning (residual, H, R) (host, numpy; state layout in pi/state.py).
+measurement as a function returning (residual, H, R) (host, numpy; state layout in pi/filters/state.py).
 
 Frames: p, v at the IMU's point in the table frame (mm, mm/s); theta the robot's yaw (rad); r the
 IMU's lever arm in the body frame (mm); the robot centre is p - R(theta) r. A measurement function
 takes the state and the measured values and returns y = z - h(x) (angles wrapped), H = dh/dx and
 R, the measurement's covariance; tests/test_jacobians.py checks every H and F by finite differences.
-Adding a measurement: write it here, call Ekf._update(*measurement(...)) at its time (pi/ekf.py).
+Adding a measurement: write it here, call Ekf._update(*measurement(...)) at its time (pi/filters/ekf.py).
 """
 
 import math
 
 import numpy as np
 
-from pi import state as S
+from pi.filters import state as S
 
 _TWO_PI = 2.0 * math.pi
 
