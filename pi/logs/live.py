@@ -23,7 +23,9 @@ from pi.settings import SettingsError
 
 HISTORY_S = 2.0  # s of estimates kept to compare camera poses with
 CAMERAS_SHOWN = 10
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # the repository
+ROOT = os.path.dirname(
+    os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+)  # the repository
 DEFAULT_FIELD = os.path.join(ROOT, "vision_server", "fields", "eurobot2025.toml")
 
 
