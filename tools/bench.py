@@ -1,9 +1,11 @@
 """`make bench`: every benchmark, printed as tables and written to out/bench/*.json (host).
 
 python -m tools.bench [--only protocol] [--seconds 1.0]
+Each JSON keeps the tables as printed; `python -m tools.results --update` puts them in the docs.
 """
 
 import argparse
+import io
 import json
 import pathlib
 import platform
@@ -179,11 +181,33 @@ def main(argv=None):
             eta = "time left known after this section"
         print("bench [%d/%d] %s: %s" % (k + 1, len(names), name, eta), file=sys.stderr, flush=True)
         t1 = time.monotonic()
-        result = SECTIONS[name](args.seconds)
+        with _Tee(sys.stdout) as printed:
+            result = SECTIONS[name](args.seconds)
+        result["printed"] = printed.getvalue()  # the tables as printed: docs/results.md shows them
         result["wall_s"] = time.monotonic() - t1
         path = OUT / (name + ".json")
         path.write_text(json.dumps(result, indent=1) + "\n")
         print("wrote", path.relative_to(ROOT))
+
+
+class _Tee(io.StringIO):
+    """Within `with`: what is printed goes to the terminal and is kept (getvalue())."""
+
+    def __init__(self, out):
+        super().__init__()
+        self._out = out
+
+    def write(self, text):
+        self._out.write(text)
+        return super().write(text)
+
+    def __enter__(self):
+        self._saved, sys.stdout = sys.stdout, self
+        return self
+
+    def __exit__(self, *exc):
+        sys.stdout = self._saved
+        return False
 
 
 def _last_wall(path):
