@@ -32,6 +32,10 @@ def _offsets(n):
             for r in k for c in k]  # fmt: skip
 
 
+_VIEWS = {}  # Renderer._look's views, oldest first
+_VIEWS_KEPT = 3  # a 1080p view holds ~60 MB
+
+
 def _planes(a):
     """a (h, w, 3) as a view of three contiguous (h, w) planes: a[..., k] then runs along rows (the
     ray casts work on one component at a time)."""
@@ -163,12 +167,8 @@ class Renderer:
         self.camera = camera
         w, h = calib.size
         self.size = (w, h)
-        u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-        norm = calib.normalized(np.column_stack([u.ravel(), v.ravel()]))
-        self._rays = _planes(camera.rays(norm).reshape(h, w, 3))
-        self._centre = camera.centre
-        self._table = self._table_texture(table_grey)
-        self._map_table()
+        self._table_grey = table_grey
+        self._look(camera)
         self._plates = {}
         self._ranges = {}  # (id of a plate, r): the plate, its min and max over r texels around
 
@@ -176,21 +176,42 @@ class Renderer:
         """The same camera and lens looking at another field's table (the rays are reused)."""
         r = copy.copy(self)
         r.field = field
-        r._table = r._table_texture(table_grey)
-        r._map_table()
+        r._table_grey = table_grey
+        r._look(r.camera)
         r._plates = {}
         r._ranges = {}
         return r
 
     def move_camera(self, camera):
         """The camera was moved (bumped): render from CameraPose camera from now on."""
+        self._look(camera)
+
+    def _look(self, camera):
+        """Rays, table texture and the table as seen from camera: computed once per view in this
+        process (the simulator's runs and the tests share lenses, camera poses and fields), kept
+        read-only."""
         self.camera = camera
-        w, h = self.size
-        u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-        norm = self.calib.normalized(np.column_stack([u.ravel(), v.ravel()]))
-        self._rays = _planes(camera.rays(norm).reshape(h, w, 3))
         self._centre = camera.centre
-        self._map_table()
+        c, f = self.calib, self.field
+        key = (c.model, c.K.tobytes(), c.D.tobytes(), c.size, camera.rvec.tobytes(),
+               camera.tvec.tobytes(), f.dictionary_name, tuple(f.size_mm),
+               tuple((m.id, m.x, m.y, m.size, m.yaw) for m in f.markers.values()),
+               self._table_grey, self.supersample)  # fmt: skip
+        hit = _VIEWS.pop(key, None)
+        if hit is None:
+            w, h = self.size
+            u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+            norm = c.normalized(np.column_stack([u.ravel(), v.ravel()]))
+            self._rays = _planes(camera.rays(norm).reshape(h, w, 3))
+            self._table = self._table_texture(self._table_grey)
+            self._map_table()
+            hit = (self._rays, self._table, self._table_img)
+            for a in hit:
+                a.flags.writeable = False
+        while len(_VIEWS) >= _VIEWS_KEPT:
+            _VIEWS.pop(next(iter(_VIEWS)))
+        _VIEWS[key] = hit  # the most recent last
+        self._rays, self._table, self._table_img = hit
 
     def _table_texture(self, grey):
         tx, ty = self.field.size_mm
@@ -214,19 +235,18 @@ class Renderer:
         return tex
 
     def _noise(self, sigma, rng):
-        """Gaussian sensor noise (int16 grey levels): a bank of fields drawn once, picked and shifted
-        at random each frame (drawing 2 million normals per frame would cost more than the render)."""
-        key = round(float(sigma), 3)
+        """Gaussian sensor noise of sigma grey levels (float32, the frame's shape): a view into a
+        field of twice the frame's size drawn once per sigma, at a random offset each frame. Drawing
+        2 million normals per frame would cost more than the rest of the render; h x w offsets of two
+        fields keep frames' noise as good as independent for the detector and the averages."""
+        key = round(float(sigma), 6)
+        w, h = self.size
         if getattr(self, "_bank_key", None) != key:
-            h, w = self.size[1], self.size[0]
-            self._bank = [
-                np.round(sigma * rng.standard_normal((h, w))).astype(np.int16) for _ in range(4)
-            ]
+            self._bank = [sigma * rng.standard_normal((2 * h, 2 * w), dtype=np.float32)
+                          for _ in range(2)]  # fmt: skip
             self._bank_key = key
-        n = self._bank[int(rng.integers(len(self._bank)))]
-        return np.roll(
-            n, (int(rng.integers(n.shape[0])), int(rng.integers(n.shape[1]))), axis=(0, 1)
-        )
+        k, oy, ox = (int(v) for v in rng.integers((2, h, w)))
+        return self._bank[k][oy : oy + h, ox : ox + w]
 
     def _map_table(self):
         """The table as this camera sees it (uint8), each pixel the mean of SUPERSAMPLE^2 samples
@@ -287,8 +307,7 @@ class Renderer:
             img = cv2.GaussianBlur(img, (0, 0), blur_px)
         if noise > 0:
             rng = rng or np.random.default_rng()
-            z = noise * rng.standard_normal(img.shape, dtype=np.float32)
-            z += img  # in place: the values of img + z
+            z = self._noise(noise, rng) + img
             img = np.clip(z, 0, 255, out=z).astype(np.uint8)
         if jpeg_quality:
             ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
