@@ -82,8 +82,8 @@ ALWAYS = ("motion_blind",)  # short (2 gotos, ~30 s); the others take ~4 min tog
         for n in MOTION
     ],
 )  # fmt: skip
-def test_each_shipped_motion_scenario_meets_the_targets(name, tmp_path):
-    r = run_one(scenario.load(name), "lockstep", str(tmp_path), progress=None)
+def test_each_shipped_motion_scenario_meets_the_targets(name, shipped_run):
+    r = shipped_run(name)  # shared with tests/test_results.py
     _assert_done_when(r, **(BLIND if name == "motion_blind" else {}))
 
 

@@ -1,4 +1,4 @@
-"""The simulator: every shipped scenario in lockstep (cut short), determinism, realtime end to end."""
+"""The simulator: every shipped scenario in lockstep, determinism, realtime end to end."""
 
 import json
 import os
@@ -29,9 +29,9 @@ def _short(name, seed=None):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", [n for n in scenario.names() if not n.startswith("motion_")])
-def test_each_shipped_scenario_runs_and_the_default_filter_wins(name, tmp_path):
-    sc = _short(name)
-    r = run_one(sc, "lockstep", str(tmp_path), progress=None)
+def test_each_shipped_scenario_runs_and_the_default_filter_wins(name, shipped_run):
+    sc = scenario.load(name)
+    r = shipped_run(name)  # played whole, shared with tests/test_results.py and the match tests
     e = r["estimators"]
     ekf = e["ekf"]["pos_rmse_mm"]
     assert r["camera"]["flip_rate"] == 0.0
@@ -50,9 +50,11 @@ def test_each_shipped_scenario_runs_and_the_default_filter_wins(name, tmp_path):
         assert ekf < 25.0, r["estimators"]["ekf"]
 
 
-def test_same_seed_same_metrics_different_seed_different(tmp_path):
-    a = run_one(_short("thesis_sideways", seed=5), "lockstep", str(tmp_path / "a"), progress=None)
-    b = run_one(_short("thesis_sideways", seed=5), "lockstep", str(tmp_path / "b"), progress=None)
+def test_same_seed_same_metrics_different_seed_different(tmp_path, shipped_run):
+    a = shipped_run("thesis_sideways")  # seed 1, played in another test or process
+    sc = scenario.load("thesis_sideways")
+    b = run_one(sc, "lockstep", str(tmp_path / "b"), progress=None)
+    b = json.loads(json.dumps(b, default=float))  # as the shared run was kept
     c = run_one(_short("thesis_sideways", seed=6), "lockstep", str(tmp_path / "c"), progress=None)
     assert a["estimators"] == b["estimators"] and a["camera"] == b["camera"]
     assert a["estimators"]["ekf"] != c["estimators"]["ekf"]

@@ -26,6 +26,8 @@ import re
 import subprocess
 import sys
 
+from sim.metrics import RECOVERED_MM
+
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 DATA = ROOT / "docs" / "results"
 DOCS = sorted((ROOT / "docs").glob("*.md")) + [ROOT / "README.md"]
@@ -84,9 +86,10 @@ def eval_motion(rec):
             tg = m["target"]
             ratio = (m["time_s"] / m["profile_time_s"] if m.get("time_s") is not None
                      and m.get("profile_time_s") else None)  # fmt: skip
+            outcome = m["outcome"] if m["outcome"] != "failed" else "failed: %s" % m.get("why")
             rows.append([r["scenario"], "%d %s" % (i, m["kind"]),
-                         "%.0f, %.0f, %.0f" % (tg["x"], tg["y"], tg["theta_deg"]), m["outcome"],
-                         _f(m.get("final_mm")), _f(m.get("final_yaw_deg"), "%.2f"),
+                         "%.0f, %.0f, %.0f" % (tg["x"], tg["y"], tg["theta_deg"]), outcome,
+                         _f(m.get("final_err_mm")), _f(m.get("final_yaw_err_deg"), "%.2f"),
                          _f(m.get("overshoot_mm")), _f(m.get("time_s"), "%.2f"),
                          _f(m.get("profile_time_s"), "%.2f"), _f(ratio, "%.2fx")])  # fmt: skip
     head = ["scenario", "target", "x, y mm, yaw deg", "outcome", "final mm", "final yaw deg",
@@ -122,7 +125,7 @@ def eval_match(rec):
                 out = {}
                 _flat(key, r[key], out)
                 rows += [[r["scenario"], k, v] for k, v in out.items() if ".poses" not in k]
-    return _md(["scenario", "metric", "value"], rows)
+    return _md(["scenario", "metric", "value"], rows) if rows else "(no such scenario recorded)"
 
 
 def eval_kidnap(rec):
@@ -157,8 +160,80 @@ def eval_headline(rec):
     )
 
 
+def _motion_row(rec):
+    """README's motion figures over every goto and path of the motion scenarios."""
+    seen, blind = [], []
+    for r in rec["results"]:
+        for m in (r.get("motion") or {}).get("targets", []):
+            (blind if r["scenario"] == "motion_blind" else seen).append(m)
+    if not seen:
+        return "-"
+    n = len(seen)
+    ok = lambda f: sum(1 for m in seen if m["outcome"] == "arrived" and f(m))  # noqa: E731
+    worst = lambda k: max(m[k] for m in seen if m[k] is not None)  # noqa: E731
+    ratio = [m["time_s"] / m["profile_time_s"] for m in seen if m["time_s"] and m["profile_time_s"]]
+    return ("%d of %d camera-seen targets <= 3 mm (%.1f at worst), %d of %d within 0.5 deg (%.2f), "
+            "%d of %d within 1.15x their profile time (%.2f at worst); %s mm with the camera blind "
+            "for the last second; overshoot <= %.1f mm" % (
+                ok(lambda m: m["final_err_mm"] <= 3.0), n, worst("final_err_mm"),
+                ok(lambda m: m["final_yaw_err_deg"] <= 0.5), n, worst("final_yaw_err_deg"),
+                ok(lambda m: m["time_s"] <= 1.15 * m["profile_time_s"]), n, max(ratio),
+                " / ".join("%.1f" % m["final_err_mm"] for m in blind) or "-",
+                worst("overshoot_mm")))  # fmt: skip
+
+
+def _kidnap_row(rec):
+    """README's mid-match kidnap: recovery of the match scenarios' carries (sim.metrics)."""
+    ev = [e for r in rec["results"] for e in r.get("events") or [] if e["kind"] == "kidnap"]
+    if not ev:
+        return "-"
+    return "back within %.0f mm of the truth %s s after the carry (worst %.0f mm meanwhile)" % (
+        RECOVERED_MM, " / ".join(_f(e["recovered_s"], "%.2f") for e in ev),
+        max(e["max_err_mm"] for e in ev))  # fmt: skip
+
+
+def _vision_row(bench):
+    """README's detection figures from the vision bench (vision_server/bench.py's result)."""
+    v = bench.get("vision")
+    try:
+        rr = v["real"]["frames"]
+        speed = sum(x["plain_ms"] for x in rr) / sum(x["ours_ms"] for x in rr)
+        missed = sum(len(x["missed"]) for x in rr)
+        found = sum(len(x["plain_ids"]) for x in rr)
+        parts = ["%.2fx the plain ArUco detector on %d real table photos, %d of %d markers missed"
+                 % (speed, len(rr), missed, found)]  # fmt: skip
+        for size in ("1280x720", "1920x1080"):
+            plain = v[size + "_plain_default"]["median_ms"]
+            parts.append("rendered %s: tracking %.1f ms median (%.1fx plain), full frame %.1f ms "
+                         "(%.1fx)" % (size, v[size + "_tracking"]["median_ms"],
+                                      plain / v[size + "_tracking"]["median_ms"],
+                                      v[size + "_full"]["median_ms"],
+                                      plain / v[size + "_full"]["median_ms"]))  # fmt: skip
+        return "; ".join(parts)
+    except (KeyError, TypeError, ZeroDivisionError):
+        return "-"
+
+
+def readme_measured(recs):
+    """README's table of headline figures, each with the command that gives it."""
+    ev, be = recs["eval"], recs["bench"]
+    (e0, e1), (v0, v1), (t0, t1) = _headline(ev)
+    rows = [
+        ["filter on the thesis' paths (lockstep sim)",
+         "%.1f-%.1f mm RMSE; the thesis' filter %.0f-%.0f, the late camera alone %.0f-%.0f"
+         % (e0, e1, t0, t1, v0, v1), "`make eval`"],
+        ["robot carried by hand mid-match (kidnap)", _kidnap_row(ev), "`make eval`"],
+        ["goto / path on the fused pose (lockstep)", _motion_row(ev), "`make eval`"],
+        ["marker detection", _vision_row(be["bench"]), "`python -m tools.bench --only vision`"],
+    ]  # fmt: skip
+    return _md(["what", "figure", "command"], rows) + (
+        "\n\nRecorded: %s; %s." % (_source(ev, "make eval"), _source(be, "make bench"))
+    )
+
+
 def bench_section(name):
-    def render(rec):
+    def render(recs):
+        rec = recs["bench"]
         b = rec["bench"].get(name)
         if b is None:
             return "(no `%s` bench recorded: `python -m tools.bench --only %s`, then --update)" % (
@@ -171,13 +246,14 @@ def bench_section(name):
 
 
 RENDER = {
-    ("eval", "filters"): eval_filters,
-    ("eval", "camera"): eval_camera,
-    ("eval", "motion"): eval_motion,
-    ("eval", "match"): eval_match,
-    ("eval", "kidnap"): eval_kidnap,
-    ("eval", "headline"): eval_headline,
+    ("eval", "filters"): lambda recs: eval_filters(recs["eval"]),
+    ("eval", "camera"): lambda recs: eval_camera(recs["eval"]),
+    ("eval", "motion"): lambda recs: eval_motion(recs["eval"]),
+    ("eval", "match"): lambda recs: eval_match(recs["eval"]),
+    ("eval", "kidnap"): lambda recs: eval_kidnap(recs["eval"]),
+    ("eval", "headline"): lambda recs: eval_headline(recs["eval"]),
 }
+RENDER[("readme", "measured")] = readme_measured
 for _n in ("protocol", "imu", "filter", "vision", "supervisor"):
     RENDER[("bench", _n)] = bench_section(_n)
 
@@ -201,7 +277,19 @@ def load(kind, data=DATA):
         return json.loads(path.read_text())
     except FileNotFoundError:
         raise SystemExit("results: %s not recorded (make %s, then python -m tools.results "
-                         "--update)" % (path.relative_to(ROOT), kind)) from None  # fmt: skip
+                         "--update)" % (path, kind)) from None  # fmt: skip
+
+
+class Recordings(dict):
+    """recs["eval"], recs["bench"]: each recording read when first asked for."""
+
+    def __init__(self, data=DATA):
+        super().__init__()
+        self.data = data
+
+    def __missing__(self, kind):
+        self[kind] = load(kind, self.data)
+        return self[kind]
 
 
 def update(eval_dir, bench_dir, data=DATA):
@@ -213,7 +301,7 @@ def update(eval_dir, bench_dir, data=DATA):
     if summary.is_file():
         rec = {"meta": meta(), "results": json.loads(summary.read_text())}
         rec["kidnap"] = json.loads((pathlib.Path(eval_dir) / "kidnap.json").read_text())
-        (data / "eval.json").write_text(json.dumps(rec, indent=1, sort_keys=True) + "\n")
+        (data / "eval.json").write_text(json.dumps(rec, indent=1) + "\n")
         wrote.append(data / "eval.json")
     benches = sorted(pathlib.Path(bench_dir).glob("*.json"))
     if benches:
@@ -221,16 +309,16 @@ def update(eval_dir, bench_dir, data=DATA):
         rec = json.loads(path.read_text()) if path.is_file() else {"bench": {}}
         for b in benches:
             r = json.loads(b.read_text())
-            rec["bench"][b.stem] = {"printed": r.get("printed", ""), "wall_s": r.get("wall_s", 0)}
+            rec["bench"][b.stem] = r
         rec["meta"] = meta()
-        path.write_text(json.dumps(rec, indent=1, sort_keys=True) + "\n")
+        path.write_text(json.dumps(rec, indent=1) + "\n")
         wrote.append(path)
     return wrote
 
 
 def run(check=False, docs=None, data=DATA):
     """Rewrite (or with check, compare) every results block; the problems found."""
-    problems, cache = [], {}
+    problems, recs = [], Recordings(data)
     for doc in docs or DOCS:
         text = doc.read_text()
 
@@ -239,9 +327,7 @@ def run(check=False, docs=None, data=DATA):
             if (kind, name) not in RENDER:
                 problems.append("%s: unknown results block %s:%s" % (doc.name, kind, name))
                 return m.group(0)
-            if kind not in cache:
-                cache[kind] = load(kind, data)
-            body = RENDER[(kind, name)](cache[kind]) + "\n"
+            body = RENDER[(kind, name)](recs) + "\n"
             if check and body != m.group(4):
                 problems.append("%s: block %s:%s differs from docs/results/%s.json (python -m "
                                 "tools.results)" % (doc.name, kind, name, kind))  # fmt: skip
@@ -250,7 +336,7 @@ def run(check=False, docs=None, data=DATA):
         new = BLOCK.sub(fill, text)
         if not check and new != text:
             doc.write_text(new)
-            print("results: rewrote %s" % doc.relative_to(ROOT))
+            print("results: rewrote %s" % doc)
     return problems
 
 
@@ -265,7 +351,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.update:
         for p in update(args.eval, args.bench):
-            print("results: recorded %s" % p.relative_to(ROOT))
+            print("results: recorded %s" % p)
     problems = run(check=args.check)
     for p in problems:
         print(p, file=sys.stderr)

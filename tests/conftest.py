@@ -1,0 +1,47 @@
+"""Fixtures shared by the test files (CPython).
+
+`shipped_run(name)`: the shipped scenario `name` played whole in lockstep with its own seed, exactly
+as `python -m sim eval` plays it. Each is played once per test session, whichever test file asks
+first, and shared by every test that asks again, on every xdist worker (a file lock: a worker that
+asks while another plays it waits for that run instead of playing it twice).
+"""
+
+import fcntl
+import json
+import os
+
+import pytest
+
+
+def _shared_dir(tmp_path_factory):
+    base = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        base = base.parent  # the session's directory, above each worker's own
+    d = base / "shipped_runs"
+    d.mkdir(exist_ok=True)
+    return d
+
+
+@pytest.fixture(scope="session")
+def shipped_run(tmp_path_factory):
+    from sim import scenario
+    from sim.__main__ import run_one
+
+    root = _shared_dir(tmp_path_factory)
+    mine = {}
+
+    def get(name):
+        if name in mine:
+            return mine[name]
+        done = root / (name + ".json")
+        with open(root / (name + ".lock"), "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)  # held while this worker plays it
+            if not done.exists():
+                r = run_one(scenario.load(name), "lockstep", str(root / name), progress=None)
+                tmp = root / (name + ".json.part")
+                tmp.write_text(json.dumps(r, default=float))
+                os.replace(tmp, done)
+        mine[name] = json.loads(done.read_text())
+        return mine[name]
+
+    return get
