@@ -40,6 +40,25 @@ def test_relative_links_in_docs_resolve():
             assert (doc.parent / target).exists(), "%s links to missing %s" % (doc.name, target)
 
 
+def _slug(heading):
+    """GitHub's anchor of a heading: lower case, punctuation dropped, spaces to hyphens."""
+    text = re.sub(r"[`*]", "", heading.strip().lower())
+    return re.sub(r"[^\w\- ]", "", text).replace(" ", "-")
+
+
+def test_anchors_of_links_between_docs_resolve():
+    link = re.compile(r"\]\(([^)#:]*\.md)#([^)]+)\)")
+    for doc in [ROOT / "README.md"] + sorted((ROOT / "docs").glob("*.md")):
+        for target, anchor in link.findall(doc.read_text()):
+            text = (doc.parent / target).read_text()
+            slugs = {_slug(h) for h in re.findall(r"(?m)^#+ (.+)$", text)}
+            assert anchor in slugs, "%s links to %s#%s: no such heading" % (
+                doc.name,
+                target,
+                anchor,
+            )
+
+
 def test_no_settings_table_names_a_setting_twice():
     for path, name in settings_doc.TABLES:
         names = [row[0] for row in settings_doc.load_table(path, name)]
