@@ -10,7 +10,7 @@ RESUME ?= 0
 MPYC   ?= 0
 CONFIG ?=
 
-.PHONY: help setup setup-pi setup-vision install-unit test test-fast test-mpy lint docs format bench demo eval flash install-service clean
+.PHONY: help setup setup-pi setup-vision install-unit test test-fast test-mpy lint docs format bench demo eval results flash install-service clean
 
 help:            ## list the targets
 	@grep -E '^[a-z-]+:.*##' $(MAKEFILE_LIST) | sed 's/:.*##/\t/'
@@ -72,6 +72,9 @@ demo: setup      ## the whole stack in simulation (realtime, separate processes)
 
 eval: setup      ## every shipped scenario in lockstep: out/eval/summary.md
 	$(PY) -m sim eval
+
+results: eval bench  ## record make eval's and make bench's figures in docs/results/ and rewrite docs' tables
+	$(PY) -m tools.results --update
 
 flash: setup     ## make flash BOARD=chassis|lift_imu PORT=/dev/ttyUSB0 [MPYC=1] [RESUME=1] [CONFIG=f.json]
 	$(PY) -m tools.flash --board "$(BOARD)" --port "$(PORT)" $(if $(filter 1,$(RESUME)),--resume) $(if $(filter 1,$(MPYC)),--mpy-cross) $(if $(CONFIG),--config "$(CONFIG)")
