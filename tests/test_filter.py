@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from pi.filters import state as S
 from pi.filters.baselines import ImuOnly, VisionOnly
 from pi.filters.ekf import Ekf, yaw_from_quaternion
 from pi.filters.runner import errors, run
@@ -144,6 +145,7 @@ def test_bias_and_yaw_offset_are_learned():
     d = generate(COMPLEX, seed=13, accel_bias=(0.06, -0.04), yaw_offset=-1.1)
     f = Ekf(filter_settings())
     run(f, events(d))
-    assert abs(f.x[6] - 60.0) < 15.0 and abs(f.x[7] + 40.0) < 15.0
+    bias = 1000.0 * np.array(d["params"]["accel_bias"])  # mm/s^2, IMU frame
+    assert np.all(np.abs(f.x[S.BIAS] - bias) < 15.0), (f.x[S.BIAS], bias)
     psi = -1.1 - d["params"]["yaw_drift"] * d["t"][-1]  # table yaw minus IMU yaw at the end
-    assert abs(((f.x[8] - psi) + math.pi) % (2 * math.pi) - math.pi) < 0.02
+    assert abs(((f.x[S.PSI] - psi) + math.pi) % (2 * math.pi) - math.pi) < 0.02

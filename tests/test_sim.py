@@ -103,10 +103,11 @@ def test_tuning_recovers_the_camera_delay_from_logs_alone(tmp_path):
     for k in (0, 1, 3):  # a line, a curve, a combination
         sc = scenario.load(training_scenario(k, 7))
         logs.append(run_one(sc, "lockstep", str(tmp_path / str(k)), progress=None)["log"])
+    # The delay the datagram's age does not carry: the camera's glass to glass and the network's.
+    delay = (sc["camera"]["latency_ms"] + sc["network"]["delay_ms"]) / 1000.0
     start = tmp_path / "off.toml"  # every setting off by 10x
-    start.write_text(
-        "[filter]\ncam_delay = 0.0155\naccel_noise = 400.0\ncam_sigma_scale = 10.0\ncam_time_sigma = 0.15\n"
-    )
+    start.write_text("[filter]\ncam_delay = %r\naccel_noise = 400.0\ncam_sigma_scale = 10.0\n"
+                     "cam_time_sigma = 0.15\n" % (delay / 10))  # fmt: skip
     out = tmp_path / "tuned.toml"
     assert (
         tune.main(
@@ -118,12 +119,12 @@ def test_tuning_recovers_the_camera_delay_from_logs_alone(tmp_path):
     import tomllib
 
     tuned = tomllib.loads(out.read_text())["filter"]
-    assert abs(tuned["cam_delay"] - 0.155) < 0.010
+    assert abs(tuned["cam_delay"] - delay) < 0.010
     hold = tune._load([logs[2]])
     prob = tune.Problem(hold, "ekf", [], {})
     from pi.filters import registry
 
-    true_settings = registry.settings_dict(registry.settings_for("ekf", {"cam_delay": 0.155}))
+    true_settings = registry.settings_dict(registry.settings_for("ekf", {"cam_delay": delay}))
     _nll, rmse_true = prob.evaluate(true_settings)
     merged = dict(true_settings)
     merged.update(tuned)
