@@ -14,6 +14,8 @@ import json
 import os
 import sys
 
+from portable.angles import wrap
+
 try:
     import matplotlib  # noqa: F401 - the plots; checked here so the hint comes first
     import numpy as np
@@ -55,7 +57,7 @@ def camera_from_log(log_path, cam_log, sc):
         if not len(win):
             continue
         d = np.hypot(r[1] - caps[win, 1], r[2] - caps[win, 2])
-        dth = np.abs((r[3] - caps[win, 3] + np.pi) % (2 * np.pi) - np.pi)
+        dth = np.abs(wrap(r[3] - caps[win, 3]))
         score = d + 100.0 * dth  # 1 degree weighs like 1.7 mm
         i = int(np.argmin(score))
         if d[i] > 20.0:

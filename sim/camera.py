@@ -11,6 +11,7 @@ import math
 import cv2
 import numpy as np
 
+from portable.angles import wrap
 from protocol import datagram
 from vision_server.field import Field, Robot
 from vision_server.frameclock import FrameClock
@@ -210,7 +211,7 @@ class CameraRig:
             }
         a = np.array([r[:7] for r in self.log])
         err = np.hypot(a[:, 4] - a[:, 1], a[:, 5] - a[:, 2])
-        dth = np.abs((a[:, 6] - a[:, 3] + np.pi) % (2 * np.pi) - np.pi)
+        dth = np.abs(wrap(a[:, 6] - a[:, 3]))
         # A flip (the thesis' word) is a pose that jumped away from the robot: 20 mm off or more.
         flips = err > 20.0
         good = err[~flips]

@@ -21,6 +21,7 @@ import sys
 import numpy as np
 
 from pi.progress import Progress
+from portable.angles import wrap_deg
 from sim import scenario
 from sim.camera import CameraRig
 from vision_server.locator import CORNER_METHODS, Locator
@@ -47,11 +48,6 @@ def grid(size_mm, step_mm, margin_mm):
     xs = np.arange(margin_mm, size_mm[0] - margin_mm + 1e-6, step_mm)
     ys = np.arange(margin_mm, size_mm[1] - margin_mm + 1e-6, step_mm)
     return [(float(x), float(y)) for y in ys for x in xs]
-
-
-def wrap_deg(a):
-    """An angle (deg) in [-180, 180)."""
-    return (a + 180.0) % 360.0 - 180.0
 
 
 class Mapper:

@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from portable import mecanum
+from portable.angles import wrap
 
 
 class Segment:
@@ -193,7 +194,7 @@ def _sensors(p, rng, dt, n, t_end, cmd, ramped, act, pose):
     imu_ax = ax / 1000.0 + bias[0] + rng.normal(0, p["accel_noise"], n)
     imu_ay = ay / 1000.0 + bias[1] + rng.normal(0, p["accel_noise"], n)
     yaw = pose[:, 2] - p["yaw_offset"] + p["yaw_drift"] * t + rng.normal(0, p["yaw_noise"], n)
-    yaw = (yaw + math.pi) % (2 * math.pi) - math.pi
+    yaw = wrap(yaw)
     imu = np.column_stack([t, imu_ax, imu_ay, yaw])
     for a, b in p["imu_blackouts"]:
         imu = imu[(imu[:, 0] < a) | (imu[:, 0] >= b)]

@@ -18,6 +18,7 @@ import math
 import numpy as np
 
 from portable import mecanum
+from portable.angles import wrap
 from sim.boards import use_board_paths
 
 use_board_paths()
@@ -71,7 +72,7 @@ class World:
 
     def kidnap(self, x, y, theta, duration_s, lift_mm):
         """From now, carry the robot to (x, y mm, theta rad) over duration_s, lift_mm off the table."""
-        dth = (theta - self.th + math.pi) % (2 * math.pi) - math.pi
+        dth = wrap(theta - self.th)
         self._carry = (
             self.t,
             duration_s,

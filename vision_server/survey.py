@@ -21,6 +21,7 @@ import math
 import numpy as np
 from scipy.optimize import least_squares
 
+from portable.angles import wrap
 from vision_server import geometry as G
 
 LOSS_SCALE_PX = 1.0  # soft L1: residuals beyond ~1 px count linearly (an outlier corner)
@@ -49,7 +50,7 @@ class MarkerFit:
 
     @property
     def turned_deg(self):
-        return math.degrees((self.yaw - self.rule.yaw + math.pi) % (2 * math.pi) - math.pi)
+        return math.degrees(wrap(self.yaw - self.rule.yaw))
 
 
 class Survey:

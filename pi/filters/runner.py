@@ -2,6 +2,8 @@
 
 import numpy as np
 
+from portable.angles import wrap
+
 KINDS = ("imu", "cmd", "camera")  # the input kinds, named once for every layer
 
 
@@ -70,5 +72,5 @@ def errors(est, t_truth, truth):
     ty = np.interp(est[:, 0], t_truth, truth[:, 1])
     th = np.interp(est[:, 0], t_truth, np.unwrap(truth[:, 2]))
     pos = np.hypot(est[:, 1] - tx, est[:, 2] - ty)
-    yaw = (est[:, 3] - th + np.pi) % (2 * np.pi) - np.pi
+    yaw = wrap(est[:, 3] - th)
     return pos, yaw

@@ -10,6 +10,8 @@ import tomllib
 
 import numpy as np
 
+from portable.angles import wrap
+
 FRAME = "table"
 ROBOT_FRAME = "robot"
 ROBOT_SIZE_M = (0.30, 0.30, 0.35)  # a Eurobot robot's footprint limit and a typical height
@@ -221,5 +223,5 @@ def residual(cam, history):
     ex = float(np.interp(tc, h[:, 0], h[:, 1]))
     ey = float(np.interp(tc, h[:, 0], h[:, 2]))
     eth = float(np.interp(tc, h[:, 0], np.unwrap(h[:, 3])))
-    dth = (cam[3] - eth + math.pi) % (2 * math.pi) - math.pi
+    dth = wrap(cam[3] - eth)
     return cam[1] - ex, cam[2] - ey, dth
