@@ -99,3 +99,34 @@ def _flat(v):
             out.extend(_flat(x))
         return out
     return [int(v)]
+
+
+# The safety inputs every board may have (appended to each board's TABLE): a team's own e-stop
+# button beside the mandatory power cut, and the start cord. Pin -1: not wired (nothing changes).
+# fmt: off
+SAFETY_INPUTS = (
+    ("estop_pin", -1, -1, 39, "GPIO", "the team's e-stop button input; -1: none"),
+    ("estop_pull", "up", None, None, "", "'up', 'down' or 'none': the input's pull resistor"),
+    ("estop_active", 1, 0, 1, "level", "level read while pressed (normally-closed to ground, pull-up: 1; a cut wire latches)"),
+    ("estop_debounce_ms", 5, 0, 1000, "ms", "pressed this long before the board latches"),
+    ("cord_pin", -1, -1, 39, "GPIO", "start cord input; -1: none (this board keeps no match clock)"),
+    ("cord_pull", "up", None, None, "", "'up', 'down' or 'none': the input's pull resistor"),
+    ("cord_active", 1, 0, 1, "level", "level read once the cord is pulled (cord shorts to ground, pull-up: 1)"),
+    ("cord_debounce_ms", 20, 0, 1000, "ms", "pulled (or put back) this long before it counts"),
+)
+# fmt: on
+
+
+def check_safety_inputs(s, used):
+    """SettingsError if a safety input's pull is unknown or its pin is one of used (other outputs)."""
+    for name in ("estop", "cord"):
+        pull = getattr(s, name + "_pull")
+        if pull not in ("up", "down", "none"):
+            raise SettingsError("setting %s_pull must be 'up', 'down' or 'none'" % name)
+        pin = getattr(s, name + "_pin")
+        if pin >= 0 and pin in used:
+            raise SettingsError(
+                "setting %s_pin = %d is already used by another setting" % (name, pin)
+            )
+    if s.estop_pin >= 0 and s.estop_pin == s.cord_pin:
+        raise SettingsError("settings estop_pin and cord_pin must differ")

@@ -15,10 +15,14 @@ NODE_CHASSIS = 2
 NODE_LIFT_IMU = 3
 NODE_VISION = 4
 
-# Message ids. 0x0_: link, 0x1_: chassis, 0x2_: lift and gripper, 0x3_: IMU, 0x4_: camera (UDP).
+# Message ids. 0x0_: link and safety (every board), 0x1_: chassis, 0x2_: lift and gripper, 0x3_: IMU,
+# 0x4_: camera (UDP).
 HEARTBEAT = 0x01
 FAULT = 0x02
 REQUEST = 0x03
+ESTOP_RELEASE = 0x04
+SAFETY_STATUS = 0x05
+MATCH = 0x06
 CHASSIS_CMD = 0x10
 ESTOP = 0x11
 CHASSIS_STATUS = 0x12
@@ -57,6 +61,30 @@ CHASSIS_ESTOP = 3
 CHASSIS_NO_PEER = 4  # no heartbeat with our fingerprint yet: commands refused
 CHASSIS_TEST = 5  # a WHEEL_TEST is turning one wheel
 
+# Latch causes (ESTOP.cause, SAFETY_STATUS.latch): why a board holds every actuator still. A board
+# keeps its latch until ESTOP_RELEASE; nothing else (no command, no silence) ends it.
+LATCH_NONE = 0
+LATCH_PI = 1  # the Pi's e-stop (an operator or a robot program asked for it)
+LATCH_PIN = 2  # the board's own e-stop input
+LATCH_MATCH_END = 3  # the match clock ran out
+LATCH_OTHER_BOARD = 4  # the other board latched (relayed by the Pi)
+
+# MATCH.cmd
+MATCH_ARM = 1  # wait for the start cord; duration_ms is the match length
+MATCH_DISARM = 2  # back to idle (refused once the match runs)
+MATCH_START = 3  # the cord was pulled on the other board: run from elapsed_ms
+
+# SAFETY_STATUS.match
+MATCH_IDLE = 0
+MATCH_ARMED = 1  # the cord is awaited
+MATCH_RUNNING = 2
+MATCH_ENDED = 3  # every actuator latched; only a new MATCH_ARM leaves it
+
+# SAFETY_STATUS.cord and .estop_in
+INPUT_NONE = 0  # no pin configured
+INPUT_OFF = 1  # cord in place / button released
+INPUT_ON = 2  # cord pulled / button pressed
+
 # Fault codes (FAULT.code, and bits of the *_STATUS.faults masks: bit = 1 << code).
 F_FINGERPRINT = 0  # peer built from another protocol version
 F_LINK_TIMEOUT = 1  # no valid command within the timeout
@@ -86,14 +114,30 @@ MESSAGES = (
     (REQUEST, "request", (
         ("msg_id", "B", 1, "message to send back now (IMU_INFO)"),
     ), "Ask a node for a message it sends only on request."),
+    (ESTOP_RELEASE, "estop_release", (
+        ("cause", "B", 1, "LATCH_* the operator released (informative)"),
+    ), "A person released the e-stop: the board's latch ends (not while its e-stop input is on)."),
+    (SAFETY_STATUS, "safety_status", (
+        ("latch", "B", 1, "LATCH_* holding the board still, LATCH_NONE if none"),
+        ("match", "B", 1, "MATCH_IDLE, MATCH_ARMED, MATCH_RUNNING or MATCH_ENDED"),
+        ("elapsed_ms", "I", 1, "ms since the match started, board clock"),
+        ("duration_ms", "I", 1, "ms, the match length the board was armed with"),
+        ("cord", "B", 1, "INPUT_*: start cord (ON = pulled)"),
+        ("estop_in", "B", 1, "INPUT_*: the board's e-stop input (ON = pressed)"),
+    ), "A board's latch, match and safety inputs: at its status rate and at once on a change."),
+    (MATCH, "match", (
+        ("cmd", "B", 1, "MATCH_ARM, MATCH_DISARM or MATCH_START"),
+        ("duration_ms", "I", 1, "ms, the match length"),
+        ("elapsed_ms", "I", 1, "ms since the start (MATCH_START)"),
+    ), "The match: arm it, disarm it, or start it where the cord was pulled on the other board."),
     (CHASSIS_CMD, "chassis_cmd", (
         ("vx", "h", 1, "mm/s, body frame, +x forward"),
         ("vy", "h", 1, "mm/s, body frame, +y left"),
         ("wz", "h", 1000, "rad/s, counter-clockwise seen from above"),
     ), "Body twist command to the chassis board."),
     (ESTOP, "estop", (
-        ("reason", "B", 1, "free code"),
-    ), "Stop all motors at once (no ramp); cleared by the next chassis_cmd."),
+        ("cause", "B", 1, "LATCH_*"),
+    ), "Stop every actuator at once (no ramp) and latch; only estop_release ends it (any board)."),
     (CHASSIS_STATUS, "chassis_status", (
         ("duty_fl", "h", 1000, "duty -1..1, front-left"),
         ("duty_fr", "h", 1000, "duty -1..1, front-right"),

@@ -8,7 +8,8 @@ from drive import NO_PEER, TIMEOUT, Drive
 from motors import Mc33886Motors
 
 from portable import boardloop
-from portable.settings import Settings, SettingsError
+from portable.safety import Safety, build_inputs
+from portable.settings import Settings, SettingsError, check_safety_inputs
 from protocol import schema
 from protocol.link import FaultReporter, Link
 
@@ -24,18 +25,21 @@ def load_settings(overrides=None):
         raise SettingsError("setting stop_mode 'coast' needs enable_pins (the MC33886 D2 inputs)")
     if len(s.motor_pins) != 4 or len(s.motor_invert) != 4:
         raise SettingsError("settings motor_pins and motor_invert need 4 entries (FL, FR, RL, RR)")
+    used = [p for pair in s.motor_pins for p in pair] + list(s.enable_pins)
+    check_safety_inputs(s, used + [s.uart_tx, s.uart_rx])
     return s
 
 
 class ChassisBoard:
     """One control step at a time: read frames, update the drive, write PWM, report."""
 
-    def __init__(self, s, uart, motors):
+    def __init__(self, s, uart, motors, safety=None):
         self.s = s
         self.uart = uart
         self.motors = motors
         self.link = Link(uart.write, schema.NODE_CHASSIS)
         self.drive = Drive(s)
+        self.safety = safety or Safety()  # latch, e-stop input, start cord, match clock
         self.uptime_ms = 0
         self._status_due = 0
         self._beat_due = 0
@@ -54,6 +58,8 @@ class ChassisBoard:
         self.uptime_ms += dt_ms
         for msg_id, _seq, values in self.link.poll(self.uart):
             self._handle(msg_id, values)
+        self.safety.update(dt_ms)
+        self._guard()
         duties = self.drive.update(dt_ms)
         if self.test_ms > 0:
             self.test_ms -= dt_ms
@@ -65,12 +71,30 @@ class ChassisBoard:
         self.motors.drive(duties)
         self._report(dt_ms)
 
+    def _guard(self):
+        """Hold the drive latched while the safety latch or the match's end says so."""
+        if self.safety.blocked():
+            if not self.drive.estopped:
+                self.test_ms = 0
+                self.drive.estop()
+                self.motors.stop()
+        elif self.drive.estopped:
+            self.drive.release()
+
     def _handle(self, msg_id, values):
+        sf = self.safety
         if msg_id == schema.ESTOP:
             # Honoured from any peer, even one with another protocol version.
-            self.test_ms = 0
-            self.drive.estop()
-            self.motors.stop()
+            sf.trip(values[0])
+            self._guard()
+        elif msg_id == schema.ESTOP_RELEASE or msg_id == schema.MATCH:
+            if not self.link.peer_ok:
+                sf.refused += 1
+            elif msg_id == schema.ESTOP_RELEASE:
+                sf.release()
+            else:
+                sf.command(values[0], values[1], values[2])
+            self._guard()
         elif msg_id == schema.CHASSIS_CMD:
             self.test_ms = 0  # any command ends a wheel test
             if self.link.peer_ok:
@@ -115,7 +139,11 @@ class ChassisBoard:
             self._beat_due += 1000 // self.s.heartbeat_hz
             link.heartbeat(self.uptime_ms, self.state())
         self._status_due -= dt_ms
-        if self._status_due <= 0:
+        due = self._status_due <= 0
+        if due or self.safety.changed:
+            self.safety.changed = False
+            link.send(schema.SAFETY_STATUS, self.safety.status())
+        if due:
             self._status_due += 1000 // self.s.status_hz
             d = self.drive
             w = self.duties
@@ -152,7 +180,8 @@ def build(machine, s):
         )
     enables = [machine.Pin(n, machine.Pin.OUT, value=0) for n in s.enable_pins]
     uart = machine.UART(s.uart_id, baudrate=s.baud, tx=s.uart_tx, rx=s.uart_rx, rxbuf=1024)
-    return ChassisBoard(s, uart, Mc33886Motors(pwms, enables, s))
+    estop_in, cord = build_inputs(machine, s)
+    return ChassisBoard(s, uart, Mc33886Motors(pwms, enables, s), Safety(estop_in, cord))
 
 
 def run(board, clock, wdt=None, duration_ms=None):

@@ -4,6 +4,8 @@ Override any of them in chassis_config.json on the board (make flash CONFIG=file
 checked at boot and a bad one stops the board with a message naming the key.
 """
 
+from portable.settings import SAFETY_INPUTS
+
 # ESP32 DevKit pins avoid the strapping (0, 2, 5, 12, 15), flash (6-11) and input-only (34-39) pins.
 # fmt: off
 TABLE = (
@@ -36,6 +38,7 @@ TABLE = (
     ("maint_pin", 0, 0, 39, "GPIO", "held low at boot (BOOT button): no main loop, no watchdog"),
 )
 # fmt: on
+TABLE += SAFETY_INPUTS  # estop_* and cord_*: optional e-stop button and start cord
 
 CONFIG_FILE = "chassis_config.json"
 

@@ -26,7 +26,8 @@ class Drive:
 
     - a command refreshes the link timer only if finite and within the command limits;
     - silence for timeout_ms sets the target to zero (ramped stop);
-    - estop() zeroes everything at once and latches until a zero-twist command;
+    - estop() zeroes everything at once and latches until release() (the board calls it only on
+      the protocol's estop_release: no command, zero or not, ends the latch);
     - the target is scaled so no wheel exceeds wheel_max (direction kept), then ramped.
     """
 
@@ -53,22 +54,28 @@ class Drive:
         if self.estopped:
             if vx != 0 or vy != 0 or wz != 0:
                 self.refused += 1
-                return False
-            self.estopped = False
-            self.faults &= ~(1 << schema.F_ESTOP)
+            return False
         self.target = (float(vx), float(vy), float(wz))
         self.cmd_age_ms = 0
         self.faults &= ~(1 << schema.F_LINK_TIMEOUT)
         return True
 
     def estop(self):
-        """Stop at once, no ramp; latched until a zero-twist command."""
+        """Stop at once, no ramp; latched until release()."""
         self.estopped = True
         self.target = _ZERO
         self.out = _ZERO
         self.duties = (0.0, 0.0, 0.0, 0.0)
         self.faults |= 1 << schema.F_ESTOP
         self.state = ESTOP
+
+    def release(self):
+        """End the latch; the drive starts again from standstill and timed out (a command first)."""
+        if self.estopped:
+            self.estopped = False
+            self.faults &= ~(1 << schema.F_ESTOP)
+            self.cmd_age_ms = self.s.timeout_ms + 1
+            self.state = TIMEOUT
 
     def update(self, dt_ms):
         """Advance dt_ms; returns the wheel duties (FL, FR, RL, RR)."""

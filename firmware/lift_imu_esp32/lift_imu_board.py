@@ -11,7 +11,8 @@ from lift import HEIGHT, STOP, Lift
 from servo import Servos
 
 from portable import boardloop
-from portable.settings import Settings, SettingsError
+from portable.safety import Safety, build_inputs
+from portable.settings import Settings, SettingsError, check_safety_inputs
 from protocol import schema
 from protocol.link import FaultReporter, Link
 
@@ -31,14 +32,26 @@ def load_settings(overrides=None):
         raise SettingsError("setting servo_max_us must be above servo_min_us")
     if s.lift_max_mm <= s.lift_min_mm:
         raise SettingsError("setting lift_max_mm must be above lift_min_mm")
+    used = [
+        s.lift_pwm,
+        s.lift_dir,
+        s.imu_int,
+        s.imu_rst,
+        s.i2c_sda,
+        s.i2c_scl,
+        s.uart_tx,
+        s.uart_rx,
+    ]
+    check_safety_inputs(s, used + list(s.servo_pins) + [p for pair in s.enc_pins for p in pair])
     return s
 
 
 class LiftImuBoard:
     """One step at a time; all peripherals passed in."""
 
-    def __init__(self, s, uart, imu, lift_pwm, lift_dir, encoders, servos):
+    def __init__(self, s, uart, imu, lift_pwm, lift_dir, encoders, servos, safety=None):
         self.s = s
+        self.safety = safety or Safety()  # latch, e-stop input, start cord, match clock
         self.uart = uart
         self.imu = imu
         self.lift_pwm = lift_pwm
@@ -88,6 +101,8 @@ class LiftImuBoard:
         self._rate_count += len(new)
         del new[:]
         self._receive(dt_ms)
+        self.safety.update(dt_ms)
+        self._guard()
         self._send_samples()
         self._lift_due -= dt_ms
         if self._lift_due <= 0:
@@ -107,7 +122,29 @@ class LiftImuBoard:
             self.servos.release()
         self.silent = silent
 
+    def _guard(self):
+        """While latched or after the match: the lift stopped, no test, servos held where they are."""
+        if self.safety.blocked() and (self.lift.mode != STOP or self.test_ms > 0):
+            self.lift.command(STOP, 0)
+            self.test_ms = 0.0
+            self.lift_pwm.duty_u16(0)
+            self.duty_out = 0.0
+
     def _handle(self, msg_id, values):
+        sf = self.safety
+        if msg_id == schema.ESTOP:  # honoured from any peer, like the chassis board
+            sf.trip(values[0])
+            self._guard()
+            return
+        if msg_id == schema.ESTOP_RELEASE or msg_id == schema.MATCH:
+            if not self.link.peer_ok:
+                sf.refused += 1
+            elif msg_id == schema.ESTOP_RELEASE:
+                sf.release()
+            else:
+                sf.command(values[0], values[1], values[2])
+            self._guard()
+            return
         if msg_id == schema.HEARTBEAT:
             if self.link.peer_ok:
                 self._since_rx_ms = 0.0
@@ -118,7 +155,7 @@ class LiftImuBoard:
             return
         if msg_id != schema.LIFT_CMD and msg_id != schema.SERVO_CMD and msg_id != schema.LIFT_TEST:
             return
-        if not self.link.peer_ok:
+        if not self.link.peer_ok or sf.blocked():
             self.refused += 1
             return
         self._since_rx_ms = 0.0
@@ -208,7 +245,11 @@ class LiftImuBoard:
             if imu.product is not None or self._info_wait_ms > _INFO_WAIT_MS:
                 self._send_info()
         self._status_due -= dt_ms
-        if self._status_due <= 0:
+        due = self._status_due <= 0
+        if due or self.safety.changed:
+            self.safety.changed = False
+            self.link.send(schema.SAFETY_STATUS, self.safety.status())
+        if due:
             self._status_due += 1000.0 / self.s.status_hz
             lift = self.lift
             a = self.servos.angles
@@ -244,7 +285,8 @@ def build(machine, s, clock):
                      for n in s.servo_pins], s)  # fmt: skip
     uart = machine.UART(s.uart_id, baudrate=s.baud, tx=s.uart_tx, rx=s.uart_rx,
                         rxbuf=1024, txbuf=2048)  # fmt: skip
-    board = LiftImuBoard(s, uart, imu, lift_pwm, lift_dir, encoders, servos)
+    estop_in, cord = build_inputs(machine, s)
+    board = LiftImuBoard(s, uart, imu, lift_pwm, lift_dir, encoders, servos, Safety(estop_in, cord))
     imu.begin(timeout_ms=0)  # starts the reset; service() completes it inside the loop
     return board
 

@@ -3,6 +3,8 @@
 Override any of them in lift_config.json on the board (make flash BOARD=lift_imu CONFIG=file.json).
 """
 
+from portable.settings import SAFETY_INPUTS
+
 # ESP32 DevKit pins; 34/35 are input-only, fine for encoder channels.
 # fmt: off
 TABLE = (
@@ -55,6 +57,7 @@ TABLE = (
     ("maint_pin", 0, 0, 39, "GPIO", "held low at boot (BOOT button): no main loop, no watchdog"),
 )
 # fmt: on
+TABLE += SAFETY_INPUTS  # estop_* and cord_*: optional e-stop button and start cord
 
 CONFIG_FILE = "lift_config.json"
 

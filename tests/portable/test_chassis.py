@@ -101,8 +101,10 @@ def test_duty_mapping_deadband_and_min_duty():
 class Bench:
     """A chassis board on the mock machine, a Pi-side Link, and a simulated clock."""
 
-    def __init__(self, overrides=None, pi_fingerprint=schema.FINGERPRINT, start_ms=0):
+    def __init__(self, overrides=None, pi_fingerprint=schema.FINGERPRINT, start_ms=0, levels=None):
         self.clock = machine.sim_reset(SimClock(start_ms))
+        for pin, level in (levels or {}).items():  # inputs driven from outside before boot
+            machine.sim_drive(pin, level)
         self.s = chassis_board.load_settings(overrides or {})
         self.board = chassis_board.build(machine, self.s)
         self.uart = machine.sim_uarts[self.s.uart_id]
@@ -195,25 +197,131 @@ def test_silent_link_ramps_down_and_stops_in_time():
     assert b.statuses()[-1][10] == schema.CHASSIS_TIMEOUT
 
 
-def test_estop_stops_at_once_and_latches():
+def _safety(b):
+    return [v for mid, _s, v in b.msgs if mid == schema.SAFETY_STATUS]
+
+
+def test_estop_holds_through_10_s_of_commands_until_release():
     b = Bench()
     b.hello()
     for k in range(60):
         b.cmd(10 + 25 * k, 300, 0, 0.0)
-    b.at(800, lambda: b.pi.send(schema.ESTOP, (1,)))
-    b.run(1500)
+    b.at(800, lambda: b.pi.send(schema.ESTOP, (schema.LATCH_PI,)))
+    # 10 s of everything a Pi might send: keepalives (zero twists), twists, wheel tests, heartbeats.
+    for k in range(500):
+        t = 810 + 20 * k
+        b.cmd(t, 0, 0, 0.0)
+        b.cmd(t + 5, 300, -100, 0.5)
+        b.at(t + 10, lambda: b.pi.send(schema.WHEEL_TEST, (1, 0.3, 500)))
+        b.at(t + 15, lambda: b.pi.heartbeat(0, 0))
+    b.run(11000)
     period = 1000 // b.s.loop_hz
     assert b.level_at(0, 795) > 0
     for i in range(4):
         assert b.level_at(i, 800 + period) == 0
-        assert all(v == 0 for t, v in b.wheel_history(i) if t > 800 + period)
+        assert all(v == 0 for t, v in b.wheel_history(i) if t > 800 + period), i
     assert b.statuses()[-1][10] == schema.CHASSIS_ESTOP
-    # A zero-twist command clears it; then motion resumes.
-    b.cmd(1510, 0, 0, 0.0)
+    assert _safety(b)[-1][0] == schema.LATCH_PI
+    # Only the release ends it; the next twist drives again.
+    b.at(11010, lambda: b.pi.send(schema.ESTOP_RELEASE, (schema.LATCH_PI,)))
+    for k in range(20):
+        b.cmd(11020 + 25 * k, 300, 0, 0.0)
+    b.run(600)
+    assert b.level_at(0, 11500) > 0
+    assert _safety(b)[-1][0] == schema.LATCH_NONE
+
+
+def test_a_release_from_a_stranger_is_refused():
+    b = Bench()
+    b.hello()
+    b.at(10, lambda: b.pi.send(schema.ESTOP, (schema.LATCH_PI,)))
+    b.run(50)
+    stranger = Link(b._to_board, schema.NODE_PI, fingerprint=schema.FINGERPRINT ^ 1)
+    b.at(60, lambda: stranger.heartbeat(0, 0))
+    b.at(70, lambda: stranger.send(schema.ESTOP_RELEASE, (0,)))
+    b.run(100)
+    assert b.board.safety.latch == schema.LATCH_PI and b.board.safety.refused == 1
+
+
+def test_the_estop_input_latches_and_holds_while_pressed():
+    pin = 23
+    b = Bench({"estop_pin": pin, "estop_debounce_ms": 10}, levels={pin: 0})  # NC to ground
+    b.hello()
+    for k in range(80):
+        b.cmd(10 + 25 * k, 300, 0, 0.0)
+    b.at(500, lambda: machine.sim_drive(pin, 1))  # pressed
+    b.at(900, lambda: b.pi.send(schema.ESTOP_RELEASE, (0,)))  # refused: still pressed
+    b.at(1200, lambda: machine.sim_drive(pin, 0))
+    b.run(1500)
+    assert b.level_at(0, 495) > 0
+    for i in range(4):
+        assert all(v == 0 for t, v in b.wheel_history(i) if t > 500 + 10 + 2 * 5), i
+    st = _safety(b)[-1]
+    assert st[0] == schema.LATCH_PIN and st[5] == schema.INPUT_OFF  # latched after the button rose
+    assert b.board.safety.refused == 1
+    b.at(1510, lambda: b.pi.send(schema.ESTOP_RELEASE, (0,)))
     for k in range(20):
         b.cmd(1520 + 25 * k, 300, 0, 0.0)
     b.run(600)
     assert b.level_at(0, 2000) > 0
+    pressed = Bench({"estop_pin": pin}, levels={pin: 1})  # pressed (or its wire cut) at boot
+    assert pressed.board.safety.latch == schema.LATCH_PIN
+
+
+def _matched(duration_ms=2000):
+    """A chassis board with a start cord on pin 23, armed, the cord in place, driving."""
+    b = Bench({"cord_pin": 23}, levels={23: 0})  # the cord shorts the input to ground
+    b.hello()
+    b.at(5, lambda: b.pi.send(schema.MATCH, (schema.MATCH_ARM, duration_ms, 0)))
+    for k in range(200):
+        b.cmd(10 + 25 * k, 300, 0, 0.0)
+    return b
+
+
+def test_the_match_end_stops_every_wheel_at_once_and_nothing_moves_after():
+    b = _matched(2000)
+    b.at(300, lambda: machine.sim_drive(23, 1))  # pulled
+    b.run(2450)
+    st = _safety(b)
+    assert [v[1] for v in st].count(schema.MATCH_RUNNING) >= 1
+    t_start = 300 + b.s.cord_debounce_ms
+    t_end = t_start + 2000
+    assert b.level_at(0, t_end - 10) > 0
+    for i in range(4):
+        assert b.level_at(i, t_end + 50) == 0, i  # within 50 ms of board time (in fact one step)
+    # Whatever comes after: twists, wheel tests, a release, the cord put back and pulled again.
+    for k in range(100):
+        b.cmd(2460 + 20 * k, 300, 0, 0.0)
+        b.at(2465 + 20 * k, lambda: b.pi.send(schema.WHEEL_TEST, (0, 0.3, 500)))
+    b.at(2500, lambda: b.pi.send(schema.ESTOP_RELEASE, (0,)))
+    b.at(2600, lambda: machine.sim_drive(23, 0))
+    b.at(2800, lambda: machine.sim_drive(23, 1))
+    b.run(2000)
+    for i in range(4):
+        assert all(v == 0 for t, v in b.wheel_history(i) if t > t_end + 50), i
+    last = _safety(b)[-1]
+    assert last[1] == schema.MATCH_ENDED and last[3] == 2000 and last[2] >= 2000
+    assert b.statuses()[-1][10] == schema.CHASSIS_ESTOP
+
+
+def test_a_match_starts_only_armed_and_with_the_cord_seen_in_place_first():
+    b = Bench({"cord_pin": 23}, levels={23: 1})  # no cord in at all
+    b.hello()
+    b.at(5, lambda: b.pi.send(schema.MATCH, (schema.MATCH_ARM, 1000, 0)))
+    b.run(500)
+    assert b.board.safety.match == schema.MATCH_ARMED  # a missing cord is no start
+    b.at(510, lambda: machine.sim_drive(23, 0))
+    b.at(700, lambda: machine.sim_drive(23, 1))
+    b.run(400)
+    assert b.board.safety.match == schema.MATCH_RUNNING
+    assert b.board.safety.command(schema.MATCH_DISARM, 0, 0) is False  # a running match goes on
+    plain = Bench()  # no cord configured: a relayed start runs the clock all the same
+    plain.hello()
+    plain.at(5, lambda: plain.pi.send(schema.MATCH, (schema.MATCH_ARM, 1000, 0)))
+    plain.at(10, lambda: plain.pi.send(schema.MATCH, (schema.MATCH_START, 1000, 900)))
+    plain.run(200)
+    assert plain.board.safety.match == schema.MATCH_ENDED
+    assert _safety(plain)[-1][4] == schema.INPUT_NONE
 
 
 def test_random_bytes_never_move_a_motor():

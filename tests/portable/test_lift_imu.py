@@ -381,3 +381,66 @@ def test_imu_info_answers_with_the_product_id_or_says_the_sensor_is_silent():
     assert info and info[0][0] == 0 and info[0][1] == 0
     assert not [v for m, _s, v in msgs if m == schema.IMU_SAMPLE]
     assert [v for m, _s, v in msgs if m == schema.IMU_STATUS][-1][3] >= 1  # resets counted
+
+
+# ---- e-stop and match end ---------------------------------------------------------------------
+
+
+def _lifting():
+    """A homed lift board on its way up to 200 mm, the gripper closed; (board, lift PWM, servo PWM)."""
+    b = Board({"poll_us": 1000})
+    b.run(50)
+    b.pi.send(schema.LIFT_CMD, (HOME, 0))
+    b.run(2500)
+    b.pi.send(schema.SERVO_CMD, (schema.SERVO_CLOSE, 0, 0))
+    b.pi.send(schema.LIFT_CMD, (schema.LIFT_HEIGHT, 200.0))
+    b.run(300)
+    pwm, servo = machine.sim_pwms[b.s.lift_pwm], machine.sim_pwms[b.s.servo_pins[0]]
+    assert pwm.duty_u16() > 0 and servo.duty_u16() > 0
+    return b, pwm, servo
+
+
+def _everything(b):
+    b.pi.send(schema.LIFT_CMD, (schema.LIFT_HEIGHT, 100.0))
+    b.pi.send(schema.LIFT_CMD, (HOME, 0))
+    b.pi.send(schema.SERVO_CMD, (schema.SERVO_OPEN, 0, 0))
+    b.pi.send(schema.LIFT_TEST, (0.3, 500))
+
+
+def test_estop_stops_the_lift_holds_the_servos_and_refuses_all_until_release():
+    b, pwm, servo = _lifting()
+    held = servo.duty_u16()
+    t0 = b.clock.now_us / 1000.0
+    b.pi.send(schema.ESTOP, (schema.LATCH_PI,))
+    for _ in range(30):  # 3 s of lift, servo and test commands
+        _everything(b)
+        b.run(100)
+    assert pwm.duty_u16() == 0 and all(d == 0 for t, d in pwm.history if t > t0 + 2)
+    assert servo.duty_u16() == held and all(t <= t0 for t, _d in servo.history[1:])
+    st = [v for m, _s, v in b.msgs if m == schema.SAFETY_STATUS][-1]
+    assert st[0] == schema.LATCH_PI and b.board.refused >= 120
+    b.pi.send(schema.ESTOP_RELEASE, (schema.LATCH_PI,))
+    b.pi.send(schema.LIFT_CMD, (schema.LIFT_HEIGHT, 200.0))
+    b.run(200)
+    assert pwm.duty_u16() > 0
+
+
+def test_the_match_end_relayed_to_the_lift_board_stops_it_within_50_ms_of_its_clock():
+    b, pwm, servo = _lifting()
+    held = servo.duty_u16()
+    b.pi.send(schema.MATCH, (schema.MATCH_ARM, 2000, 0))
+    b.pi.send(schema.MATCH, (schema.MATCH_START, 2000, 1700))  # the cord was pulled 1.7 s ago
+    t0 = b.clock.now_us / 1000.0
+    b.run(250)
+    assert pwm.duty_u16() > 0  # still lifting 50 ms before the end
+    b.run(100)
+    t_end = t0 + 300
+    assert pwm.duty_u16() == 0 and all(d == 0 for t, d in pwm.history if t > t_end + 50)
+    for _ in range(10):
+        _everything(b)
+        b.pi.send(schema.ESTOP_RELEASE, (0,))  # a release does not end the match's end
+        b.run(100)
+    assert all(d == 0 for t, d in pwm.history if t > t_end + 50)
+    assert servo.duty_u16() == held
+    st = [v for m, _s, v in b.msgs if m == schema.SAFETY_STATUS][-1]
+    assert st[1] == schema.MATCH_ENDED and st[0] == schema.LATCH_NONE
