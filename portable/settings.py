@@ -107,11 +107,11 @@ def _flat(v):
 SAFETY_INPUTS = (
     ("estop_pin", -1, -1, 39, "GPIO", "the team's e-stop button input; -1: none"),
     ("estop_pull", "up", None, None, "", "'up', 'down' or 'none': the input's pull resistor"),
-    ("estop_active", 1, 0, 1, "level", "level read while pressed (normally-closed to ground, pull-up: 1; a cut wire latches)"),
+    ("estop_active", 1, 0, 1, "level", "level while pressed (NC to ground, pull-up: 1; a cut wire latches)"),
     ("estop_debounce_ms", 5, 0, 1000, "ms", "pressed this long before the board latches"),
     ("cord_pin", -1, -1, 39, "GPIO", "start cord input; -1: none (this board keeps no match clock)"),
     ("cord_pull", "up", None, None, "", "'up', 'down' or 'none': the input's pull resistor"),
-    ("cord_active", 1, 0, 1, "level", "level read once the cord is pulled (cord shorts to ground, pull-up: 1)"),
+    ("cord_active", 1, 0, 1, "level", "level once the cord is pulled (cord to ground, pull-up: 1)"),
     ("cord_debounce_ms", 20, 0, 1000, "ms", "pulled (or put back) this long before it counts"),
 )
 # fmt: on
