@@ -101,6 +101,8 @@ def _velocity(sup, req, now, client):
     if frame not in ("body", "table"):
         raise ApiError("frame must be 'body' or 'table'")
     vx, vy, wz = number(req, "vx", 0.0), number(req, "vy", 0.0), number(req, "wz", 0.0)
+    if vx or vy or wz:  # a zero velocity moves nothing: honoured even while latched
+        sup.guard.check("velocity")
     sup.require(sup.chassis)
     k = min(1.0, s.speed_limit / max(math.hypot(vx, vy), 1e-9))
     wz = max(-s.omega_limit, min(s.omega_limit, wz))
@@ -119,10 +121,33 @@ def _stop(sup, req, now, client):
 
 
 def _estop(sup, req, now, client):
+    """Always honoured: latched here whatever the links, sent to every board that can hear it."""
     _stop(sup, req, now, client)
-    sup.require(sup.chassis)
-    sup.chassis.link.send(schema.ESTOP, (1,))
-    return {"ok": True, "note": "latched on the board until a zero velocity is sent"}
+    sup.guard.trip(now, schema.LATCH_PI, "e-stop asked through the API")
+    sent = []
+    for port in sup.ports():
+        if port.up:  # even a board of another protocol version honours an e-stop
+            port.link.send(schema.ESTOP, (schema.LATCH_PI,))
+            sent.append(port.name)
+    reply = {
+        "ok": True,
+        "latched": True,
+        "sent_to": sent,
+        "note": "latched until released (python -m pi.client release, once the robot stands)",
+    }
+    down = [p.name for p in sup.ports() if not p.up]
+    if down:
+        reply["warning"] = "%s link down: not delivered now (that board stops on its link " \
+            "timeout); sent as soon as the link is back" % " and ".join(down)  # fmt: skip
+    return reply
+
+
+def _release(sup, req, now, client):
+    return sup.guard.release(sup, now)
+
+
+def _match(sup, req, now, client):
+    return sup.guard.match_op(sup, req, now)
 
 
 def _lift(sup, req, now, client):
@@ -130,6 +155,8 @@ def _lift(sup, req, now, client):
     value = number(req, "value", 0.0)
     if abs(value) > LIFT_VALUE_MAX:
         raise ApiError("value must be within +-%g (mm or mm/s)" % LIFT_VALUE_MAX)
+    if mode != schema.LIFT_STOP:
+        sup.guard.check("lift")
     sup.require(sup.lift)
     sup.lift.link.send(schema.LIFT_CMD, (mode, value))
     return {"ok": True}
@@ -143,6 +170,7 @@ def _gripper(sup, req, now, client):
         if not (abs(left) <= SERVO_MAX_DEG and abs(right) <= SERVO_MAX_DEG):
             raise ApiError("angles must be within +-%g deg" % SERVO_MAX_DEG)
         values = (schema.SERVO_ANGLES, left, right)
+    sup.guard.check("gripper")
     sup.require(sup.lift)
     sup.lift.link.send(schema.SERVO_CMD, values)
     return {"ok": True}
@@ -168,12 +196,15 @@ def _status(sup, req, now, client):
 
 def _motion(sup, req, now, client):
     """goto, path, cancel: parsed and checked by pi.motion_api, run by the supervisor's controller."""
+    if req.get("op") != "cancel":
+        sup.guard.check(req.get("op"))
     return sup.motion_op(req, now, client)
 
 
 OPS = {"velocity": _velocity, "stop": _stop, "estop": _estop, "lift": _lift, "gripper": _gripper,
        "pose": _pose, "subscribe": _subscribe, "status": _status,
-       "goto": _motion, "path": _motion, "cancel": _motion}  # fmt: skip
+       "goto": _motion, "path": _motion, "cancel": _motion, "release": _release,
+       "match": _match}  # fmt: skip
 
 
 def handle(sup, req, now, client=None):

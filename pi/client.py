@@ -3,7 +3,9 @@
     python -m pi.client status                  links, boards, faults, camera and filter, in words
     python -m pi.client pose                    the pose now
     python -m pi.client watch [--hz 2]          live pose, rates, link health, camera age (Ctrl-C ends)
-    python -m pi.client stop | estop
+    python -m pi.client stop | estop            estop latches until release
+    python -m pi.client release                 end the e-stop latch (only while the robot stands)
+    python -m pi.client match arm | disarm | status   the start cord and the match clock
     python -m pi.client lift home | height MM | speed MM_S | stop
     python -m pi.client gripper open | close | angles LEFT_DEG RIGHT_DEG
     python -m pi.client velocity VX VY WZ [--for S] [--frame body|table]   mm/s, mm/s, rad/s
@@ -20,7 +22,8 @@ bot.velocity(200, 0, 0)             # body frame, mm/s, mm/s, rad/s; renew withi
 bot.velocity(0, 150, 0, frame="table")
 print(bot.pose())                   # {'x_mm': ..., 'y_mm': ..., 'theta_rad': ..., 'cov': ..., 'flags': ...}
 for pose in bot.subscribe(50): ...  # pose updates at 50 Hz
-bot.lift("height", 120); bot.gripper("close"); bot.estop()
+bot.lift("height", 120); bot.gripper("close"); bot.estop(); bot.release()
+bot.match("arm"); print(bot.match()["time_left_s"])   # events {"event": "match", ...} in bot.events
 bot.goto(1500, 1000, 1.57)          # table frame, mm, mm, rad; closed loop on the fused pose
 print(bot.wait())                   # {'state': 'arrived', 'final_err_mm': 0.8, ...} or failed/cancelled
 bot.path([{"x": 800, "y": 600, "theta": 0}, {"x": 1500, "y": 1000, "theta": 1.57, "v_max": 300}])
@@ -46,6 +49,7 @@ class Client:
         self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # no Nagle stall
         self._buf = b""
         self._events = {}  # motion id -> its outcome event, kept from lines read in between
+        self.events = []  # e-stop and match events pushed by the supervisor, oldest first
 
     def close(self):
         self.sock.close()
@@ -82,6 +86,14 @@ class Client:
     def estop(self):
         return self.request(op="estop")
 
+    def release(self):
+        """End the e-stop latch; ApiError (saying why) unless the robot stands."""
+        return self.request(op="release")
+
+    def match(self, action="status"):
+        """arm | disarm | status: the reply holds state and time_left_s (s)."""
+        return self.request(op="match", action=action)
+
     def lift(self, mode, value=0.0):
         return self.request(op="lift", mode=mode, value=value)
 
@@ -111,6 +123,9 @@ class Client:
     def _note(self, ev):
         if ev.get("event") == "motion" and ev.get("state") != "started":
             self._events[ev["id"]] = ev
+        elif ev.get("event") in ("estop", "match"):
+            self.events.append(ev)
+            del self.events[:-100]
 
     def wait(self, motion_id=None, timeout=60.0, poll_s=0.05):
         """Block until the motion (default: the latest) ends; its outcome dict (state 'arrived' with
@@ -225,6 +240,7 @@ def status_lines(st, pose=None):
     out.append("filter: %d poses gated, %d re-initialisations, %d too old, %d bad inputs" % (
         flt.get("gated", 0), flt.get("reinits", 0), flt.get("too_old", 0),
         flt.get("bad_input", 0)))  # fmt: skip
+    out.extend(safety_lines(st.get("safety")))
     faults = st.get("faults", [])
     if faults:
         out.append("faults (latest last):")
@@ -235,6 +251,32 @@ def status_lines(st, pose=None):
         out.append("faults: none")
     for mid, o in sorted(st.get("opponents", {}).items()):
         out.append("opponent marker %s at (%.0f, %.0f) mm" % (mid, o[1], o[2]))
+    return out
+
+
+def safety_lines(sf):
+    """The e-stop latch and the match in words (a status reply's safety part)."""
+    if not sf:
+        return []
+    if sf.get("latched"):
+        out = [
+            "e-stop: LATCHED: %s (for %.1f s); nothing moves until `python -m pi.client release`"
+            ", once the robot stands" % (sf.get("cause"), sf.get("since_s") or 0.0)
+        ]
+    else:
+        out = ["e-stop: clear"]
+    m = sf.get("match") or {}
+    boards = sf.get("boards") or {}
+    cords = ["%s board cord %s" % (n, b["cord"]) for n, b in sorted(boards.items())
+             if b.get("cord") != "not wired"]  # fmt: skip
+    if not cords:
+        out.append("match: no start cord wired (cord_pin), no match clock")
+    else:
+        left = m.get("time_left_s")
+        out.append("match: %s%s; %s" % (m.get("state"), "" if left is None else ", %.1f s left" % left,
+                                        ", ".join(cords)))  # fmt: skip
+    if not sf.get("latched") and sf.get("blocked"):
+        out.append("nothing moves: %s" % sf["blocked"])
     return out
 
 
@@ -320,8 +362,12 @@ def _cmd(bot, args, out):
             for line in status_lines(st, pose):
                 out(line)
     elif c == "pose":
-        pose = bot.pose()
-        out(json.dumps(pose) if args.json else pose_line(pose))
+        reply = bot.request(op="pose")
+        sf = reply.get("safety") or {}
+        words = "  [E-STOP LATCHED: %s]" % sf.get("cause") if sf.get("latched") else ""
+        if sf.get("time_left_s") is not None:
+            words += "  [match %s, %.1f s left]" % (sf.get("match"), sf["time_left_s"])
+        out(json.dumps(reply["pose"]) if args.json else pose_line(reply["pose"]) + words)
     elif c == "watch":
         w = Watch()
         tty = sys.stdout.isatty() and not args.plain
@@ -340,8 +386,27 @@ def _cmd(bot, args, out):
                 time.sleep(1.0 / args.hz)
     elif c in ("stop", "estop"):
         reply = bot.stop() if c == "stop" else bot.estop()
-        out(json.dumps(reply) if args.json else "%s: sent%s" % (
-            c, ("; " + reply["note"]) if reply.get("note") else ""))  # fmt: skip
+        out(json.dumps(reply) if args.json else "%s: sent%s%s" % (
+            c, ("; " + reply["note"]) if reply.get("note") else "",
+            ("; WARNING: " + reply["warning"]) if reply.get("warning") else ""))  # fmt: skip
+    elif c == "release":
+        reply = bot.release()
+        out(json.dumps(reply) if args.json else "release: %s%s" % (
+            "released (was: %s)" % reply["released"] if reply.get("released") else "done",
+            ("; " + reply["note"]) if reply.get("note") else ""))  # fmt: skip
+    elif c == "match":
+        reply = bot.match(args.action)
+        if args.json:
+            out(json.dumps(reply))
+        elif args.action == "status":
+            left = reply.get("time_left_s")
+            out("match: %s%s (match_s %g s)%s" % (
+                reply["state"], "" if left is None else ", %.1f s left" % left, reply["match_s"],
+                "; e-stop latched" if reply.get("latched") else ""))  # fmt: skip
+        else:
+            out("match %s: sent (%g s; cord on the %s board)%s" % (
+                args.action, reply["match_s"], " and ".join(reply["cord_on"]),
+                ("; " + reply["note"]) if reply.get("note") else ""))  # fmt: skip
     elif c == "lift":
         if args.mode in ("height", "speed") and args.value is None:
             raise ApiError(
@@ -399,7 +464,16 @@ def main(argv=None, out=print):
     )
     w.add_argument("--plain", action="store_true", help="one line per refresh even on a terminal")
     sub.add_parser("stop", help="zero velocity")
-    sub.add_parser("estop", help="immediate stop, latched on the board until a zero velocity")
+    sub.add_parser("estop", help="immediate stop of every actuator, latched until release")
+    sub.add_parser("release", help="end the e-stop latch (refused unless the robot stands)")
+    mt = sub.add_parser("match", help="the match: arm (wait for the start cord), disarm, status")
+    mt.add_argument(
+        "action",
+        choices=("arm", "disarm", "status"),
+        nargs="?",
+        default="status",
+        help="(default: %(default)s)",
+    )
     lf = sub.add_parser("lift", help="lift command")
     lf.add_argument("mode", choices=("home", "height", "speed", "stop"), help="what the lift does")
     lf.add_argument("value", type=float, nargs="?", help="mm (height) or mm/s (speed)")

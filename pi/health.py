@@ -7,7 +7,11 @@ Conditions (a name -> the text of the warning):
     camera_silent   no accepted pose of our marker for camera_warn_s
     <port>_down     the serial port of a board is closed (missing, unplugged)
     <port>_foreign  a board speaks another protocol version (its data is refused)
+    estop           the e-stop is latched (its cause follows); nothing moves until a release
+    match_over      the match has ended: nothing moves until a new match is armed
 """
+
+from pi import names
 
 CHECK_S = 0.05  # s between two checks of the conditions
 
@@ -42,6 +46,11 @@ class Health:
         ) > s.camera_warn_s:
             c["camera_silent"] = "no camera pose of marker %d for %s" % (
                 s.marker_id, _age(cam_age, now - self.t0))  # fmt: skip
+        guard = getattr(sup, "guard", None)
+        if guard is not None and guard.latched:
+            c["estop"] = "e-stop latched: %s" % guard.cause
+        elif guard is not None and guard.blocked():
+            c["match_over"] = "the match is over: nothing moves until a new match is armed"
         for port in sup.ports():
             if not port.up:
                 c[port.name + "_down"] = "%s link down (%s)" % (port.name, port.path)
@@ -94,7 +103,18 @@ class Health:
                "none" if cam_age is None else "%.2f s" % cam_age, rej, rej - last[3], cur[4],
                cur[4] - last[4], sup.counters["api_errors"], len(sup.clients), links,
                "ok" if not self.active else "degraded: " + ", ".join(sorted(self.active)))
-        ) + self._delay_text(sup)  # fmt: skip
+        ) + self._delay_text(sup) + self._safety_text(sup, now)  # fmt: skip
+
+    @staticmethod
+    def _safety_text(sup, now):
+        g = getattr(sup, "guard", None)
+        if g is None:
+            return ""
+        out = ", e-stop %s" % ("LATCHED (%s)" % g.cause if g.latched else "clear")
+        left = g.time_left_s(now)
+        if left is not None:
+            out += ", match %s %.1f s left" % (names.match_state(g.match), left)
+        return out
 
     @staticmethod
     def _delay_text(sup):

@@ -11,7 +11,7 @@ CHASSIS_STATE_WORDS = {
     "CHASSIS_IDLE": "idle: standing, commands accepted",
     "CHASSIS_DRIVING": "driving",
     "CHASSIS_TIMEOUT": "stopped: no command within the link timeout (ramped down)",
-    "CHASSIS_ESTOP": "e-stopped: latched until a zero velocity is sent",
+    "CHASSIS_ESTOP": "e-stopped: latched until released (python -m pi.client release)",
     "CHASSIS_NO_PEER": "waiting for the Pi: no heartbeat with our protocol yet, commands refused",
     "CHASSIS_TEST": "bring-up test: one wheel turning (python -m tools.check)",
 }
@@ -39,6 +39,27 @@ NODE_WORDS = {
     "NODE_LIFT_IMU": "lift/IMU board",
     "NODE_VISION": "vision server",
 }
+LATCH_WORDS = {
+    "LATCH_NONE": "not latched",
+    "LATCH_PI": "e-stop asked through the API",
+    "LATCH_PIN": "the board's e-stop button",
+    "LATCH_MATCH_END": "the match ended",
+    "LATCH_OTHER_BOARD": "the other board latched",
+}
+MATCH_WORDS = {
+    "MATCH_IDLE": "idle",
+    "MATCH_ARMED": "armed",
+    "MATCH_RUNNING": "running",
+    "MATCH_ENDED": "ended",
+    "MATCH_ARM": "arm",
+    "MATCH_DISARM": "disarm",
+    "MATCH_START": "start",
+}
+INPUT_WORDS = {
+    "INPUT_NONE": "not wired",
+    "INPUT_OFF": "off",
+    "INPUT_ON": "on",
+}
 REJECT_WORDS = {
     "bad_length": "wrong datagram length",
     "bad_magic": "not a pose datagram",
@@ -62,6 +83,10 @@ CHASSIS_STATES = _codes(CHASSIS_STATE_WORDS)
 LIFT_MODES = _codes(LIFT_MODE_WORDS)
 FAULTS = _codes(FAULT_WORDS)
 NODES = _codes(NODE_WORDS)
+LATCHES = _codes(LATCH_WORDS)
+MATCH_STATES = {getattr(schema, k): w for k, w in MATCH_WORDS.items() if k[6:] in
+                ("IDLE", "ARMED", "RUNNING", "ENDED")}  # fmt: skip
+INPUTS = _codes(INPUT_WORDS)
 
 
 def missing():
@@ -70,7 +95,9 @@ def missing():
     for name in dir(schema):
         is_message = name.lower() in schema.BY_NAME
         for prefix, words in (("F_", FAULT_WORDS), ("NODE_", NODE_WORDS),
-                              ("CHASSIS_", CHASSIS_STATE_WORDS), ("LIFT_", LIFT_MODE_WORDS)):  # fmt: skip
+                              ("CHASSIS_", CHASSIS_STATE_WORDS), ("LIFT_", LIFT_MODE_WORDS),
+                              ("LATCH_", LATCH_WORDS), ("MATCH_", MATCH_WORDS),
+                              ("INPUT_", INPUT_WORDS)):  # fmt: skip
             if name.startswith(prefix) and not is_message and name not in words:
                 out.append(name)
     return out + [r for r in datagram.REJECT_REASONS if r not in REJECT_WORDS]
@@ -96,6 +123,18 @@ def fault_mask(mask):
     """Words of every F_* bit set in a *_status faults mask ('none' when clear)."""
     words = [fault(c) for c in sorted(FAULTS) if mask & (1 << c)]
     return "; ".join(words) if words else "none"
+
+
+def latch(code):
+    return LATCHES.get(code, "latch cause %s" % code)
+
+
+def match_state(code):
+    return MATCH_STATES.get(code, "match state %s" % code)
+
+
+def input_state(code):
+    return INPUTS.get(code, "input %s" % code)
 
 
 def reject(reason):

@@ -25,12 +25,13 @@ import socket
 import sys
 import time
 
-from pi import api, live, models, motion, motion_api
+from pi import api, live, models, motion, motion_api, names
 from pi.api import ApiError
 from pi.ekf import yaw_from_quaternion
 from pi.health import Health
 from pi.links import BoardPort, ClockMap
 from pi.runner import feed
+from pi.safety import Guard
 from pi.settings import SettingsError, check_config, load_toml, motion_settings
 from portable import mecanum
 from protocol import datagram, schema
@@ -147,6 +148,7 @@ class Supervisor:
         self.motion = motion.Controller(self.ms, s.accel_lin, s.accel_ang)
         self.motion_owner = None  # the client that started the running motion (gets its events)
         self.seen = {}  # board name -> time (s) of its last message
+        self.guard = Guard(s.match_s)  # the e-stop latch and the match (pi/safety.py)
 
     # ---- the loop --------------------------------------------------------------------------
     def close(self):
@@ -248,6 +250,8 @@ class Supervisor:
                 print("supervisor: fault %d (%s) from node %d (%s), detail %d" % (
                     code, api.FAULT_NAMES.get(code, "?"), node, api.NODE_NAMES.get(node, "?"),
                     detail), flush=True)  # fmt: skip
+            elif msg_id == schema.SAFETY_STATUS:
+                self.guard.on_status(port.name, as_dict(msg_id, v), now)
             elif msg_id in (schema.CHASSIS_STATUS, schema.LIFT_STATUS, schema.IMU_STATUS):
                 self.status[schema.BY_ID[msg_id][0]] = as_dict(msg_id, v)
         if port.link.mismatches and not port.link.peer_ok:
@@ -342,7 +346,12 @@ class Supervisor:
                 vx, vy, wz = self._motion_step(now, dt)
             if s.stop_on_imu_loss and self._imu_lost(now) and models.get(s.model).uses_imu:
                 vx = vy = wz = 0.0
-            if self.usable(self.chassis) is None:
+            if self.guard.blocked():  # latched or the match is over: nothing moves
+                if self.motion.active is not None:
+                    self.motion_end_by("estop", now)
+                vx = vy = wz = 0.0
+            self.guard.tick(self, now)  # while latched it sends ESTOP instead of the velocity
+            if self.usable(self.chassis) is None and not self.guard.latched:
                 self.chassis.link.send(schema.CHASSIS_CMD, (vx, vy, wz))
             # The chassis scales what it is sent so no wheel exceeds wheel_max, ramps it, and its
             # wheels follow with a lag: mirror all three for the filter's commanded-twist prior. The
@@ -367,6 +376,7 @@ class Supervisor:
             if self.chassis.up:
                 feed(self.filter, "cmd", (now,) + tuple(now_twist), self.log)
             self._motion_events()  # motion (issue 16)
+            self._guard_events()
         if self.live is not None:  # the live view / MCAP scene, rate-limited inside
             self.live.update(now)
         for c in list(self.clients):
@@ -374,6 +384,23 @@ class Supervisor:
                 c.sub_next = now + c.sub_period
                 self._send(c, self.pose_reply(now))
         self.health.tick(self, now)
+
+    def _guard_events(self):
+        """Push e-stop and match events to every client."""
+        while self.guard.events:
+            ev = self.guard.events.pop(0)
+            for c in list(self.clients):
+                self._send(c, ev)
+
+    def moving(self):
+        """Why the robot is not standing (words), or None: the release op needs it standing."""
+        if self.expected != (0.0, 0.0, 0.0):
+            return "its wheels are still expected to turn"
+        ch = self.status.get("chassis_status")
+        if ch and any(ch[k] for k in ("duty_fl", "duty_fr", "duty_rl", "duty_rr", "out_vx",
+                                      "out_vy", "out_wz")):  # fmt: skip
+            return "the chassis board still drives its wheels"
+        return None
 
     def _body_target(self, now):
         frame, vx, vy, wz = self.target
@@ -482,6 +509,7 @@ class Supervisor:
                 "pose": None,
                 "note": "no estimate yet (waiting for IMU and camera)",
                 **ages,
+                "safety": self._safety_brief(now),
             }
         t, x, y, th, cov, flags = self.pose
         cov = [[float(v) for v in row] for row in cov]
@@ -492,10 +520,15 @@ class Supervisor:
         pose = {"t": t, "x_mm": x, "y_mm": y, "theta_rad": th, "cov": cov, "flags": flags,
                 "age_s": now - t}  # fmt: skip
         pose.update(ages)
-        reply = {"ok": True, "pose": pose, **ages}
+        reply = {"ok": True, "pose": pose, **ages, "safety": self._safety_brief(now)}
         if self.motion.active is not None:  # motion (issue 16): progress with every pose pushed
             reply["motion"] = self.motion.status(self.clock(), self._pose3())["active"]
         return reply
+
+    def _safety_brief(self, now):
+        g = self.guard
+        return {"latched": g.latched, "cause": g.cause, "match": names.match_state(g.match),
+                "time_left_s": g.time_left_s(now)}  # fmt: skip
 
     def _publish(self, now):
         for c in list(self.clients):
@@ -529,6 +562,7 @@ class Supervisor:
                           for t, n, c, d in self.faults[-10:]],
             "opponents": {str(k): v for k, v in self.opponents.items()},
             "motion": self.motion.status(now, self._pose3()),
+            "safety": self.guard.status(now),
             "log": self.log_path,
             "health": {"ok": not h.active, "warnings": dict(h.active), "imu_hz": h.imu_hz,
                        "imu_age_s": self.imu_age(now), "imu_stale": self._imu_lost(now),

@@ -58,7 +58,9 @@ def test_status_pose_watch_and_commands_in_words(rig, capsys):  # noqa: F811 - t
     time.sleep(0.6)
     code, text = _run(port, "status")
     assert code == 0, text
-    assert "e-stopped: latched until a zero velocity is sent" in text
+    assert "e-stopped: latched until released (python -m pi.client release)" in text
+    assert "e-stop: LATCHED: chassis board" not in text  # the fake board sends no safety status
+    assert "match: no start cord wired" in text
     assert "faults: e-stop latched" in text
     assert "lift/IMU board: lift stalled: power cut" in text
     assert "1 wrong key (another team?)" in text
@@ -76,12 +78,22 @@ def test_status_pose_watch_and_commands_in_words(rig, capsys):  # noqa: F811 - t
     assert "links: chassis up, lift_imu up" in rows[-1]
     cam.join()
     code, text = _run(port, "estop")
-    assert code == 0 and "latched on the board" in text
+    assert code == 0 and "latched until released" in text
+    capsys.readouterr()
+    for argv in (("lift", "home"), ("gripper", "open"), ("velocity", "100", "0", "0")):
+        assert _run(port, *argv)[0] == 1, argv
+        assert "refused: e-stop latched (e-stop asked through the API)" in capsys.readouterr().err
+    code, text = _run(port, "status")
+    assert "e-stop: LATCHED: e-stop asked through the API" in text
+    assert "E-STOP LATCHED" in _run(port, "pose")[1]
+    assert _run(port, "match", "arm")[0] == 1 and "no start cord" in capsys.readouterr().err
+    code, text = _run(port, "release")
+    assert code == 0 and "released (was: e-stop asked through the API)" in text, text
     assert _run(port, "lift", "home")[0] == 0 and _run(port, "gripper", "open")[0] == 0
     time.sleep(0.2)
     chassis.pump()
     lift.pump()
-    assert chassis.of(schema.ESTOP)
+    assert chassis.of(schema.ESTOP) and chassis.of(schema.ESTOP_RELEASE)
     assert (schema.LIFT_HOME, 0.0) in lift.of(schema.LIFT_CMD)
     assert (schema.SERVO_OPEN, 0.0, 0.0) in lift.of(schema.SERVO_CMD)
     # Refusals say why, and exit 1; a missing value is caught before anything is sent.

@@ -444,7 +444,7 @@ def case_imu_lost_pose_stale(tmp):
 
 
 def case_estop_link_down(tmp):
-    """With the chassis link down, estop answers an error (and nothing is sent)."""
+    """With the chassis link down, estop still latches, and its answer warns that it was not sent."""
     rig = Rig(tmp, thread=False)
     try:
         for _ in range(20):
@@ -459,8 +459,9 @@ def case_estop_link_down(tmp):
         s.close()
         ok = (
             isinstance(reply, dict)
-            and reply.get("ok") is False
-            and "down" in reply.get("error", "")
+            and reply.get("latched") is True
+            and "down" in reply.get("warning", "")
+            and rig.sup.guard.latched
         )
         return ok, "estop with the chassis link down: %s" % (
             reply if isinstance(reply, str) else json.dumps(reply)[:90])  # fmt: skip
@@ -622,7 +623,7 @@ CASES = (
     ("descriptor_exhaustion", "new client served after 100 idle ones", case_descriptor_exhaustion),
     ("idle_timeout", "idle client closed, subscriber kept", case_idle_timeout),
     ("imu_lost", "pose says imu_stale, imu_blackout, degraded", case_imu_lost_pose_stale),
-    ("estop_link_down", "estop answers an error", case_estop_link_down),
+    ("estop_link_down", "estop latches and warns", case_estop_link_down),
     ("foreign_board", "no foreign IMU fused, commands refused", case_foreign_board),
     ("config_mistakes", "exit 2, named, no traceback", case_config_mistakes),
     ("tcp_nodelay", "TCP_NODELAY on API sockets", case_nodelay),
