@@ -21,7 +21,7 @@ try:
     from pi.plots import summary_plot
     from pi.progress import Progress
     from sim import kidnap, report, scenario
-    from sim.metrics import event_metrics
+    from sim.metrics import event_metrics, safety_metrics
 except ModuleNotFoundError as _e:
     sys.exit(
         "sim: this Python (%s) has no %s: the simulator needs the development set. Run `make setup`"
@@ -151,7 +151,8 @@ def run_one(sc, mode, out_dir, json_path=None, plot_path=None, progress=print, l
     if mode == "lockstep":
         from sim import lockstep
 
-        truth, log_path, camera, wall, motion = lockstep.run(sc, out_dir, progress)
+        rec = {}
+        truth, log_path, camera, wall, motion = lockstep.run(sc, out_dir, progress, record=rec)
         save_truth(log_path, truth)
         result, estimates = report.assemble(
             sc, truth, log_path, camera.stats(), mode, wall, motion=motion
@@ -163,6 +164,8 @@ def run_one(sc, mode, out_dir, json_path=None, plot_path=None, progress=print, l
                                    "poses": {k: v["poses"] for k, v in opp.items()}}  # fmt: skip
         if sc["events"]:
             result["events"] = event_metrics(sc, estimates["ekf"], truth, camera.cam_log)
+        if rec["safety"]["latches"] or sc["match"]:
+            result.update(safety_metrics(truth, rec["safety"], sc))
         cam_log = camera.log
     else:
         from sim import realtime

@@ -12,11 +12,12 @@ import time
 from pi import models
 from pi.links import BoardPort
 from pi.supervisor import Supervisor
+from protocol import schema
 from sim import events
 from sim.camera import CameraRig
 from sim.opponents import Opponent
 from sim.rig import Robot
-from sim.scenario import Program, duration
+from sim.scenario import MATCH_ARM_S, Program, duration
 
 
 class UartSerial:
@@ -57,23 +58,62 @@ def supervisor_config(sc, log_dir):
         "cam_delay": (cam["latency_ms"] + net["delay_ms"]) / 1000.0,
     }
     filt.update(sc["filter"])
-    return {
+    sup = {
         # The simulated network is inside this process: unsigned poses (insecure_udp) are fine.
-        "supervisor": {
-            "marker_id": rb["marker_id"],
-            "log_dir": log_dir,
-            "log_flush_s": 5.0,
-            "insecure_udp": True,
-            "log_format": "both",  # an MCAP recording beside the CSV
-        },  # fmt: skip
+        "marker_id": rb["marker_id"],
+        "log_dir": log_dir,
+        "log_flush_s": 5.0,
+        "insecure_udp": True,
+        "log_format": "both",  # an MCAP recording beside the CSV
+    }
+    if sc.get("match"):
+        sup["match_s"] = sc["match"]["duration_s"]
+    return {
+        "supervisor": sup,
         models.section_of("ekf"): filt,  # the supervisor runs the default filter
         "motion": dict(sc["motion"]),
     }
 
 
-def run(sc, out_dir, progress=print):
+def board_ports(robot, chassis_down=None):
+    """The supervisor's BoardPorts on the simulated boards' UARTs (chassis_down() breaks that line)."""
+    return {
+        "chassis": BoardPort("chassis", "sim", 0, opener=lambda *a, **k: UartSerial(
+            robot.chassis.uart, chassis_down)),  # fmt: skip
+        "lift_imu": BoardPort(
+            "lift_imu", "sim", 0, opener=lambda *a, **k: UartSerial(robot.lift.uart)
+        ),
+    }
+
+
+class SafetyWatch:
+    """Each simulated ms: when the supervisor's latch was on ([start, end] s), when the chassis board
+    ended the match (s, its own clock), and every request the scenario's events sent."""
+
+    def __init__(self, robot, sup):
+        self.robot, self.sup = robot, sup
+        self.latches = []
+        self.match_end_t = None
+        self.requests = []  # (t s, request, reply)
+
+    def tick(self, _dt):
+        t = self.robot.now()
+        on = self.sup.guard.latched
+        if on and (not self.latches or self.latches[-1][1] is not None):
+            self.latches.append([t, None])
+        elif not on and self.latches and self.latches[-1][1] is None:
+            self.latches[-1][1] = t
+        if self.match_end_t is None and self.robot.chassis.safety.match == schema.MATCH_ENDED:
+            self.match_end_t = t
+
+    def record(self):
+        return {"latches": self.latches, "match_end_t": self.match_end_t,
+                "requests": self.requests}  # fmt: skip
+
+
+def run(sc, out_dir, progress=print, record=None):
     """Run a scenario; returns (truth array, supervisor log path, camera rig, wall seconds, the
-    program's motion records)."""
+    program's motion records). record (a dict) gets "safety": SafetyWatch.record()."""
     wall0 = time.perf_counter()
     robot = Robot(sc)
     clock, world, emu = robot.clock, robot.world, robot.emu
@@ -83,27 +123,30 @@ def run(sc, out_dir, progress=print):
     def chassis_down():
         return any(a <= now() < b for a, b in down)
 
-    ports = {
-        "chassis": BoardPort(
-            "chassis", "sim", 0, opener=lambda *a, **k: UartSerial(robot.chassis.uart, chassis_down)
-        ),
-        "lift_imu": BoardPort(
-            "lift_imu", "sim", 0, opener=lambda *a, **k: UartSerial(robot.lift.uart)
-        ),
-    }
+    ports = board_ports(robot, chassis_down)
     os.makedirs(out_dir, exist_ok=True)
     cfg = supervisor_config(sc, os.path.join(out_dir, "logs"))
     sup = Supervisor(cfg, clock=now, ports=ports, sockets=False)
     camera = CameraRig(sc, robot.rng, opponents=[Opponent(sc, o) for o in sc["opponents"]])
-    events.schedule(sc, clock, world, emu, camera)
     robot.start()
     robot.every(1000, lambda dt: sup.pump(now()))
+    watch = SafetyWatch(robot, sup)
+    robot.every(1000, watch.tick)
 
     def request(req):
         try:
             return sup.handle(req, now())
         except ValueError as e:  # the supervisor's ApiError: what a client would get back
             return {"ok": False, "error": str(e)}
+
+    def act(req):  # a request of a scenario event, recorded with its reply
+        reply = request(req)
+        watch.requests.append((now(), req, reply))
+        return reply
+
+    events.schedule(sc, clock, world, emu, camera, request=act, robot=robot)
+    if sc.get("match"):
+        clock.at(int(MATCH_ARM_S * 1e6), lambda: act({"op": "match", "action": "arm"}))
 
     sc["camera"]["blackouts"] = list(sc["camera"]["blackouts"])
 
@@ -141,4 +184,6 @@ def run(sc, out_dir, progress=print):
     if sup.recorder is not None:  # ground truth as its own topic of the MCAP recording
         sup.recorder.truth(truth)
     sup.close()
+    if record is not None:
+        record["safety"] = watch.record()
     return truth, sup.log_path, camera, time.perf_counter() - wall0, prog.targets

@@ -126,12 +126,13 @@ def event_metrics(sc, est, truth, cam_log):
     meanwhile (max_err_mm, from the event's start); for a camera bump,
     when the vision server saw the move and when its camera centre was back within CAMERA_OK_MM
     of the moved camera's (cam_log from sim.camera)."""
-    from sim.scenario import event_end
+    from sim.scenario import SAFETY_EVENTS, event_end
 
     est = np.asarray(est).reshape(-1, 4)
     out = []
-    starts = sorted(e["t"] for e in sc["events"])
-    for e in sorted(sc["events"], key=lambda e: e["i"]):
+    evs = [e for e in sc["events"] if e["kind"] not in SAFETY_EVENTS]  # see safety_metrics
+    starts = sorted(e["t"] for e in evs)
+    for e in sorted(evs, key=lambda e: e["i"]):
         t_end = event_end(e)
         # The next event, or WINDOW_S after this one, ends its window: later errors are the drive's.
         t_next = min([t for t in starts if t > e["t"]] + [t_end + WINDOW_S])
@@ -161,4 +162,55 @@ def event_metrics(sc, est, truth, cam_log):
             m["camera_err_before_mm"] = before[-1][1] if before else None
             m["camera_err_after_mm"] = after[-1][1] if after else None
         out.append(m)
+    return out
+
+
+SETTLED_AFTER_ESTOP_S = 0.5  # the robot's stop after an e-stop is not counted: from this on it is
+STANDSTILL_MM_S = 1.0  # true speed below this (mm/s; yaw rate at FOOTPRINT_R_MM) is standstill
+FOOTPRINT_R_MM = 200.0
+
+
+def _speed(truth):
+    return np.hypot(truth[:, 4], truth[:, 5]) + np.abs(truth[:, 6]) * FOOTPRINT_R_MM
+
+
+def _moved(truth, t0, t1):
+    """Largest true displacement (mm) from where the robot stood at t0, over [t0, t1]."""
+    t = truth[:, 0]
+    k0 = min(int(np.searchsorted(t, t0)), len(t) - 1)
+    win = (t >= t0) & (t <= t1)
+    if not win.any():
+        return 0.0
+    return float(np.max(np.hypot(truth[win, 1] - truth[k0, 1], truth[win, 2] - truth[k0, 2])))
+
+
+def safety_metrics(truth, rec, sc):
+    """From a lockstep run's sim.lockstep.SafetyWatch record, against the TRUE pose: {"safety":
+    moved_after_estop_mm (largest displacement from where the robot stood 0.5 s after each latch
+    until its release), "match": end_stop_s (the chassis board's end of the match to true
+    standstill), moved_after_end_mm (displacement after that standstill)}; requests refused."""
+    t_last = float(truth[-1, 0])
+    moved = [_moved(truth, a + SETTLED_AFTER_ESTOP_S, t_last if b is None else b)
+             for a, b in rec["latches"]]  # fmt: skip
+    reqs = rec["requests"]
+    out = {"safety": {
+        "estops": len(rec["latches"]),
+        "moved_after_estop_mm": max(moved) if moved else None,
+        "latches": [[a, b] for a, b in rec["latches"]],
+        "requests": len(reqs),
+        "refused": [{"t": t, "op": r.get("op"), "error": p.get("error")} for t, r, p in reqs
+                    if not p.get("ok")],
+    }}  # fmt: skip
+    if sc.get("match"):
+        t_end = rec["match_end_t"]
+        m = {"duration_s": sc["match"]["duration_s"], "end_t": t_end, "end_stop_s": None,
+             "moved_after_end_mm": None}  # fmt: skip
+        if t_end is not None:
+            t = truth[:, 0]
+            after = np.nonzero((t >= t_end) & (_speed(truth) < STANDSTILL_MM_S))[0]
+            if len(after):
+                t_still = float(t[after[0]])
+                m["end_stop_s"] = t_still - t_end
+                m["moved_after_end_mm"] = _moved(truth, t_still, t_last)
+        out["match"] = m
     return out

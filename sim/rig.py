@@ -15,13 +15,20 @@ from lift_rig import LiftRig  # noqa: E402
 from simclock import SimClock  # noqa: E402
 
 
+CORD_PIN = 23  # the chassis board's start cord input when the scenario has a match
+
+
 class Robot:
     """clock, chassis and lift boards (real firmware), world, emulator; start() schedules them."""
 
     def __init__(self, sc):
         self.rng = np.random.default_rng(sc["seed"])
         self.clock = machine.sim_reset(SimClock())
-        self.cs = chassis_board.load_settings({})
+        over = {}
+        if sc.get("match"):  # the cord is in place at power-on (it shorts the input to ground)
+            machine.sim_drive(CORD_PIN, 0)
+            over["cord_pin"] = CORD_PIN
+        self.cs = chassis_board.load_settings(over)
         self.chassis = chassis_board.build(machine, self.cs)
         # One simulated machine module holds both boards: the lift board gets pins the chassis
         # does not use (on the robot they are two ESP32s).
@@ -38,6 +45,10 @@ class Robot:
     def reverse_motor(self, wheel):
         """Wiring fault: swap the leads of one wheel's motor (0 FL, 1 FR, 2 RL, 3 RR)."""
         self.world.reversed_motors.add(wheel)
+
+    def pull_cord(self):
+        """The start cord is pulled out: its input reads high (pull-up)."""
+        machine.sim_drive(CORD_PIN, 1)
 
     def unplug_imu(self):
         """Wiring fault: the BNO086 no longer answers on the I2C bus."""

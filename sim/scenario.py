@@ -72,7 +72,12 @@ DEFAULTS = {
     "links": {"chassis_down": []},  # [[start s, end s], ...] the Pi's chassis UART fails (lockstep)
     "opponents": [],  # other robots: see OPPONENT
     "events": [],  # [{"t": s, KIND: {...}}, ...]: see EVENTS
+    # A match: the chassis board gets a start cord (pulled by a cord_pull event), the simulator arms
+    # the match at MATCH_ARM_S; null: no cord, no match clock (as before).
+    "match": None,  # {"duration_s": s}
 }
+MATCH_ARM_S = 0.3  # s: when the simulator arms the match (the boards have reported by then)
+MATCH_KEYS = {"duration_s": (100.0, 1.0, 600.0)}  # key -> (default, low, high)
 
 # An opponent: its own marker on its own mast, driving its own segments (same syntax as ours).
 OPPONENT = {
@@ -93,8 +98,13 @@ EVENTS = {
                 ("duration_s", 0.2, 10.0), ("lift_mm", 0.0, 500.0))),
     "lighting": ({"gain": None}, (("gain", 0.05, 4.0),)),
     "imu_reset": ({}, ()),
+    "estop": ({}, ()),  # the API's estop op
+    "release": ({}, ()),  # the API's release op
+    "cord_pull": ({}, ()),  # the start cord is pulled (needs the scenario's match)
+    "api": (None, ()),  # one API request as a robot program sends it: {"op": ..., ...}
 }  # fmt: skip
 
+SAFETY_EVENTS = ("estop", "release", "cord_pull", "api")  # judged by sim.metrics.safety_metrics
 GOTO_KEYS = ("goto", "timeout", "blind_s", "v_max", "w_max", "a_max", "alpha_max")
 PATH_KEYS = ("path", "timeout", "blind_s", "v_max", "w_max", "a_max", "alpha_max")
 TARGET_KEYS = ("x", "y", "theta_deg", "v_max")
@@ -160,7 +170,12 @@ def load(name_or_path, **overrides):
     ids = [sc["robot"]["marker_id"]] + [o["marker_id"] for o in sc["opponents"]]
     if len(set(ids)) != len(ids):
         raise ScenarioError("%s: marker ids %s are not all different" % (path, ids))
+    sc["match"] = _match(sc["match"], path)
     sc["events"] = _events(sc["events"], path)
+    for e in sc["events"]:
+        if e["kind"] == "cord_pull" and (sc["match"] is None or e["t"] <= MATCH_ARM_S):
+            raise ScenarioError("%s: events[%d]: cord_pull needs the scenario's match and t above "
+                                "%g s (the match is armed then)" % (path, e["i"], MATCH_ARM_S))  # fmt: skip
     st = sc["motors"]["stiction"]
     if st is not None and (isinstance(st, bool) or not isinstance(st, (int, float))
                            or not 0.0 <= st <= 0.9):  # fmt: skip
@@ -210,6 +225,21 @@ def _opponent(raw, where):
     return o
 
 
+def _match(raw, where):
+    """The scenario's match {duration_s} with defaults, or None; ScenarioError naming the key."""
+    if raw is None:
+        return None
+    if not isinstance(raw, dict) or set(raw) - set(MATCH_KEYS):
+        raise ScenarioError("%s: match must be a table with keys %s" % (where, ", ".join(MATCH_KEYS)))
+    out = {}
+    for key, (default, lo, hi) in MATCH_KEYS.items():
+        v = raw.get(key, default)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= v <= hi:
+            raise ScenarioError("%s: match.%s must be a number within %g to %g" % (where, key, lo, hi))
+        out[key] = float(v)
+    return out
+
+
 def _events(raw, where):
     """Events sorted by time, each {"t", "kind", "i" (index in the file), KIND: {key: value}}."""
     if not isinstance(raw, list):
@@ -226,6 +256,14 @@ def _events(raw, where):
         args = e[kind] if isinstance(e[kind], dict) else None
         if args is None:
             raise ScenarioError("%s: %s must be a table" % (w, kind))
+        t = e["t"]
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or t < 0:
+            raise ScenarioError("%s: t must be a time in s, >= 0" % w)
+        if defaults is None:  # api: the request goes to the supervisor as it is (it checks it)
+            if not isinstance(args.get("op"), str):
+                raise ScenarioError('%s: api must be one API request, {"op": ..., ...}' % w)
+            out.append({"t": float(t), "kind": kind, "i": i, kind: dict(args)})
+            continue
         unknown = set(args) - set(defaults)
         if unknown:
             raise ScenarioError("%s: %s has unknown keys %s (known: %s)"
