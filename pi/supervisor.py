@@ -359,6 +359,8 @@ class Supervisor:
             # the lag (exact for a first-order motor held over dt).
             now_twist = self.expected
             ms = self.ms
+            if self.guard.latched:  # the board drops its ramp at once when it latches
+                self.ramped = (0.0, 0.0, 0.0)
             self.ramped = mecanum.drive_step(self.ramped, (vx, vy, wz), s.accel_lin, s.accel_ang,
                                              dt, ms.wheel_radius, ms.half_wheelbase, ms.half_track,
                                              ms.wheel_max)  # fmt: skip

@@ -78,8 +78,9 @@ def supervisor_config(sc, log_dir):
 def board_ports(robot, chassis_down=None):
     """The supervisor's BoardPorts on the simulated boards' UARTs (chassis_down() breaks that line)."""
     return {
-        "chassis": BoardPort("chassis", "sim", 0, opener=lambda *a, **k: UartSerial(
-            robot.chassis.uart, chassis_down)),  # fmt: skip
+        "chassis": BoardPort(
+            "chassis", "sim", 0, opener=lambda *a, **k: UartSerial(robot.chassis.uart, chassis_down)
+        ),  # fmt: skip
         "lift_imu": BoardPort(
             "lift_imu", "sim", 0, opener=lambda *a, **k: UartSerial(robot.lift.uart)
         ),

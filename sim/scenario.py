@@ -230,12 +230,16 @@ def _match(raw, where):
     if raw is None:
         return None
     if not isinstance(raw, dict) or set(raw) - set(MATCH_KEYS):
-        raise ScenarioError("%s: match must be a table with keys %s" % (where, ", ".join(MATCH_KEYS)))
+        raise ScenarioError(
+            "%s: match must be a table with keys %s" % (where, ", ".join(MATCH_KEYS))
+        )
     out = {}
     for key, (default, lo, hi) in MATCH_KEYS.items():
         v = raw.get(key, default)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not lo <= v <= hi:
-            raise ScenarioError("%s: match.%s must be a number within %g to %g" % (where, key, lo, hi))
+            raise ScenarioError(
+                "%s: match.%s must be a number within %g to %g" % (where, key, lo, hi)
+            )
         out[key] = float(v)
     return out
 
