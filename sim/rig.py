@@ -14,7 +14,6 @@ from bno086 import Bno086  # noqa: E402
 from lift_rig import LiftRig  # noqa: E402
 from simclock import SimClock  # noqa: E402
 
-
 CORD_PIN = 23  # the chassis board's start cord input when the scenario has a match
 
 
