@@ -209,6 +209,8 @@ class Guard:
         if self.match == schema.MATCH_RUNNING:
             raise ApiError("the match is running: it cannot be %s" % (
                 "re-armed" if action == "arm" else "disarmed"))  # fmt: skip
+        if action == "disarm" and self.match != schema.MATCH_ARMED:
+            raise ApiError("nothing to disarm: the match is %s" % names.match_state(self.match))
         down = [p.name for p in sup.ports() if sup.usable(p) is not None]
         if down:
             raise ApiError("%s link down: a match needs both boards" % " and ".join(down))

@@ -137,3 +137,53 @@ def test_no_supervisor_is_exit_2_with_a_hint(capsys, tmp_path):
     assert "not found" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         client.main(["watch", "--hz", "0"])
+
+
+def test_match_arm_status_and_events_through_the_api(rig, capsys):  # noqa: F811 - the fixture
+    sup, chassis, lift = rig
+    port = sup.api.getsockname()[1]
+    time.sleep(0.3)  # the supervisor opens both lines
+    for b in (chassis, lift):
+        b.link.heartbeat(0, 0)
+    time.sleep(0.2)
+    # The chassis board has a start cord (in place); the lift board has none.
+    chassis.link.send(schema.SAFETY_STATUS, (0, schema.MATCH_IDLE, 0, 0, schema.INPUT_OFF, 0))
+    lift.link.send(schema.SAFETY_STATUS, (0, schema.MATCH_IDLE, 0, 0, schema.INPUT_NONE, 0))
+    time.sleep(0.2)
+    code, text = _run(port, "match", "status")
+    assert code == 0 and text.startswith("match: idle (match_s 100 s)"), text
+    assert _run(port, "match", "disarm")[0] == 1 and "nothing to disarm" in capsys.readouterr().err
+    listener = client.Client("127.0.0.1", port)
+    code, text = _run(port, "match", "arm")
+    assert code == 0 and "match arm: sent (100 s; cord on the chassis board)" in text, text
+    time.sleep(0.2)
+    chassis.pump()
+    lift.pump()
+    assert (schema.MATCH_ARM, 100000, 0) in chassis.of(schema.MATCH)
+    assert (schema.MATCH_ARM, 100000, 0) in lift.of(schema.MATCH)
+    # The boards answer as the firmware does: armed, then the cord is pulled on the chassis board.
+    lift.link.send(schema.SAFETY_STATUS, (0, schema.MATCH_ARMED, 0, 100000, schema.INPUT_NONE, 0))
+    time.sleep(0.2)
+    chassis.link.send(schema.SAFETY_STATUS, (0, schema.MATCH_RUNNING, 2500, 100000,
+                                             schema.INPUT_ON, 0))  # fmt: skip
+    time.sleep(0.3)
+    lift.pump()
+    starts = [v for v in lift.of(schema.MATCH) if v[0] == schema.MATCH_START]
+    assert (
+        starts and starts[0][1] == 100000 and starts[0][2] >= 2500
+    )  # relayed with the elapsed time
+    st = listener.match()
+    assert st["state"] == "running" and 96.0 < st["time_left_s"] < 97.6, st
+    assert [e["state"] for e in listener.events if e["event"] == "match"] == ["armed", "running"]
+    code, text = _run(port, "status")
+    assert "match: running" in text and "chassis board cord on" in text
+    chassis.link.send(schema.SAFETY_STATUS, (schema.LATCH_MATCH_END, schema.MATCH_ENDED, 100000,
+                                             100000, schema.INPUT_ON, 0))  # fmt: skip
+    time.sleep(0.3)
+    code, text = _run(port, "velocity", "100", "0", "0")
+    assert code == 1 and "the match ended" in capsys.readouterr().err
+    assert "[match ended, 0.0 s left]" in _run(port, "pose")[1]
+    listener.status()
+    assert {"event": "estop", "state": "latched"}.items() <= listener.events[-2].items()
+    assert listener.events[-1]["state"] == "ended"
+    listener.close()
