@@ -188,7 +188,7 @@ def safety_metrics(truth, rec, sc):
     """From a lockstep run's sim.lockstep.SafetyWatch record, against the TRUE pose: {"safety":
     moved_after_estop_mm (largest displacement from where the robot stood 0.5 s after each latch
     until its release), "match": end_stop_s (the chassis board's end of the match to true
-    standstill), moved_after_end_mm (displacement after that standstill)}; requests refused."""
+    standstill for good: the last moving instant), moved_after_end_mm (displacement after it)}."""
     t_last = float(truth[-1, 0])
     moved = [_moved(truth, a + SETTLED_AFTER_ESTOP_S, t_last if b is None else b)
              for a, b in rec["latches"]]  # fmt: skip
@@ -207,10 +207,10 @@ def safety_metrics(truth, rec, sc):
              "moved_after_end_mm": None}  # fmt: skip
         if t_end is not None:
             t = truth[:, 0]
-            after = np.nonzero((t >= t_end) & (_speed(truth) < STANDSTILL_MM_S))[0]
-            if len(after):
-                t_still = float(t[after[0]])
-                m["end_stop_s"] = t_still - t_end
-                m["moved_after_end_mm"] = _moved(truth, t_still, t_last)
+            moving = np.nonzero((t >= t_end) & (_speed(truth) >= STANDSTILL_MM_S))[0]
+            k = int(np.searchsorted(t, t_end)) if not len(moving) else int(moving[-1]) + 1
+            if k < len(t):  # standstill for good from t[k]: it never moved again
+                m["end_stop_s"] = float(t[k]) - t_end
+                m["moved_after_end_mm"] = _moved(truth, float(t[k]), t_last)
         out["match"] = m
     return out

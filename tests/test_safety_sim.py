@@ -5,6 +5,8 @@ robot's true pose is the world's)."""
 import json
 import math
 
+import pytest
+
 from pi.links import BoardPort
 from pi.supervisor import Supervisor
 from protocol import schema
@@ -222,3 +224,63 @@ def test_the_match_end_stops_every_actuator_within_50_ms_and_nothing_moves_after
     assert "the match is over" in refused[-1]["error"]
     st = bot.sup.status_reply(bot.now())["safety"]
     assert st["match"]["state"] == "ended" and st["match"]["time_left_s"] == 0.0
+
+
+def test_safety_metrics_measure_true_displacement_after_the_latch_and_the_end():
+    import numpy as np
+
+    from sim.metrics import safety_metrics
+
+    t = np.arange(0.0, 6.0, 0.001)
+    x = np.where(t < 1.0, 300.0 * t, 300.0)  # drives, stops at once at 1.0 s
+    x = x + np.where(t > 2.0, 0.002 * (t - 2.0), 0.0)  # creeps 2 um/s from 2.0 s on
+    vx = np.where(t < 1.0, 300.0, 0.0) + np.where((t > 4.0) & (t < 4.2), 50.0, 0.0)
+    truth = np.column_stack(
+        [
+            t,
+            x,
+            np.zeros_like(t),
+            np.zeros_like(t),
+            vx,
+            0 * t,
+            0 * t,
+        ]
+    )
+    rec = {"latches": [[1.0, 3.0]], "match_end_t": 4.0, "requests": [(1.5, {"op": "goto"},
+           {"ok": False, "error": "goto refused: e-stop latched"})]}  # fmt: skip
+    m = safety_metrics(truth, rec, {"match": {"duration_s": 3.0}})
+    assert abs(m["safety"]["moved_after_estop_mm"] - 0.002) < 1e-4  # from 1.5 s to the release
+    assert m["safety"]["refused"] == [
+        {"t": 1.5, "op": "goto", "error": "goto refused: e-stop latched"}
+    ]
+    assert abs(m["match"]["end_stop_s"] - 0.2) < 0.002  # standstill once the 50 mm/s ends
+    assert abs(m["match"]["moved_after_end_mm"] - 0.002 * (6.0 - 4.2)) < 1e-4
+
+
+def test_scenario_safety_events_are_checked_when_loaded(tmp_path):
+    def load(d):
+        f = tmp_path / "s.json"
+        f.write_text(json.dumps(dict({"segments": [{"stop": 1}]}, **d)))
+        return scenario.load(str(f))
+
+    goto = {"op": "goto", "x": 1, "y": 2, "theta": 0}
+    sc = load({"match": {"duration_s": 5}, "events": [{"t": 1, "cord_pull": {}},
+               {"t": 2, "api": goto}, {"t": 3, "estop": {}}]})  # fmt: skip
+    assert sc["match"] == {"duration_s": 5.0} and [e["kind"] for e in sc["events"]] == [
+        "cord_pull", "api", "estop"]  # fmt: skip
+    for bad, words in (({"events": [{"t": 1, "cord_pull": {}}]}, "cord_pull needs the scenario's match"),
+                       ({"events": [{"t": 1, "api": {"vx": 1}}]}, "api must be one API request"),
+                       ({"match": {"duration_s": 0}}, "match.duration_s must be a number within 1"),
+                       ({"events": [{"t": 1, "estop": {"now": 1}}]}, "unknown keys")):  # fmt: skip
+        with pytest.raises(scenario.ScenarioError, match=words):
+            load(bad)
+
+
+@pytest.mark.slow
+def test_the_shipped_safety_match_holds_the_latch_and_stops_at_the_end(tmp_path):
+    from sim.__main__ import run_one
+
+    r = run_one(scenario.load("safety_match"), "lockstep", str(tmp_path), progress=None)
+    assert r["safety"]["estops"] == 2 and r["safety"]["moved_after_estop_mm"] < 1.0, r["safety"]
+    assert len(r["safety"]["refused"]) >= 9  # every motion request while latched or after the end
+    assert r["match"]["end_stop_s"] <= 0.3 and r["match"]["moved_after_end_mm"] < 1.0, r["match"]
