@@ -20,10 +20,14 @@ CORD_PIN = 23  # the chassis board's start cord input when the scenario has a ma
 class Robot:
     """clock, chassis and lift boards (real firmware), world, emulator; start() schedules them."""
 
-    def __init__(self, sc):
+    def __init__(self, sc, chassis_overrides=None):
+        """chassis_overrides: chassis settings beyond the defaults (inputs read 0 at power-on)."""
         self.rng = np.random.default_rng(sc["seed"])
         self.clock = machine.sim_reset(SimClock())
-        over = {}
+        over = dict(chassis_overrides or {})
+        for key in ("estop_pin",):
+            if key in over:
+                machine.sim_drive(over[key], 0)
         if sc.get("match"):  # the cord is in place at power-on (it shorts the input to ground)
             machine.sim_drive(CORD_PIN, 0)
             over["cord_pin"] = CORD_PIN

@@ -20,7 +20,7 @@ PROGRAM_S = 0.05  # the robot program's period (s)
 class Bot:
     """Robot (firmware, world) + supervisor on one simulated clock; request() is the API."""
 
-    def __init__(self, tmp_path, match=None):
+    def __init__(self, tmp_path, match=None, chassis=None):
         d = {"start": {"x": 800, "y": 800, "theta_deg": 0}, "segments": [{"stop": 1.0}]}
         if match is not None:
             d["match"] = match
@@ -28,7 +28,7 @@ class Bot:
         f.write_text(json.dumps(d))
         self.sc = scenario.load(str(f))
         self.tmp = tmp_path
-        self.robot = Robot(self.sc)
+        self.robot = Robot(self.sc, chassis)
         self.sup = self._supervisor()
         self.robot.start()
         self.robot.every(1000, lambda _dt: self.sup.pump(self.now()))
@@ -150,6 +150,30 @@ def test_a_release_is_refused_while_the_robot_still_moves(tmp_path):
     bot.run(0.5)
     r = bot.request(op="release")
     assert r["ok"], r
+
+
+def test_the_boards_estop_button_latches_everything_and_holds_while_pressed(tmp_path):
+    pin = 36  # input-only, no internal pull (an external pull-up); free on both simulated boards
+    bot = Bot(tmp_path, chassis={"estop_pin": pin, "estop_pull": "none"})
+    bot.run(0.5)
+    bot.run(1.0, _drive(bot))
+    t0 = bot.now()
+    machine.sim_drive(pin, 1)  # pressed (its normally-closed contact opens)
+    replies = []
+    bot.run(1.0, _everything(bot, replies))
+    stood = bot.pose()
+    assert all(w == (0,) * 8 for t, (w, _l, _s) in bot.pwm_log if t > t0 + 0.015)
+    g = bot.sup.guard
+    assert g.latched and g.cause == "chassis board: the board's e-stop button"
+    assert bot.robot.lift.safety.latch == schema.LATCH_OTHER_BOARD  # relayed to the lift board
+    r = bot.request(op="release")
+    assert not r["ok"] and "button of the chassis board is pressed" in r["error"]
+    machine.sim_drive(pin, 0)
+    bot.run(0.5, _everything(bot, replies))
+    assert _moved(bot.pose(), stood) < 0.5
+    assert bot.request(op="release")["ok"]
+    bot.run(1.0, _drive(bot))
+    assert _moved(bot.pose(), stood) > 100 and bot.robot.lift.safety.latch == schema.LATCH_NONE
 
 
 def test_a_supervisor_restart_keeps_the_board_latched(tmp_path):
