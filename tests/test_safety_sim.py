@@ -114,6 +114,9 @@ def test_an_estop_holds_through_10_s_of_requests_until_release(tmp_path):
     assert bot.robot.world.x > 900  # it drove
     reply = bot.request(op="estop")
     assert reply["ok"] and reply["latched"]
+    bot.robot.clock.advance_us(10000)  # 10 ms later the wheels still turn: no release yet
+    r = bot.request(op="release")
+    assert not r["ok"] and "not standing" in r["error"], r
     bot.run(0.5)
     stood, lift0 = bot.pose(), bot.lift_mm()
     t0 = bot.now()
@@ -137,19 +140,6 @@ def test_an_estop_holds_through_10_s_of_requests_until_release(tmp_path):
     assert bot.request(op="release")["ok"]
     bot.run(1.0, _drive(bot))
     assert _moved(bot.pose(), stood) > 100
-
-
-def test_a_release_is_refused_while_the_robot_still_moves(tmp_path):
-    bot = Bot(tmp_path)
-    bot.run(0.5)
-    bot.run(1.0, _drive(bot, 600.0))
-    bot.request(op="estop")
-    bot.robot.clock.advance_us(10000)  # 10 ms later the wheels still turn
-    r = bot.request(op="release")
-    assert not r["ok"] and "not standing" in r["error"]
-    bot.run(0.5)
-    r = bot.request(op="release")
-    assert r["ok"], r
 
 
 def test_the_boards_estop_button_latches_everything_and_holds_while_pressed(tmp_path):
