@@ -9,8 +9,9 @@ release op, only while the robot stands and no board's e-stop input is pressed. 
 ended nothing moves until a new match is armed, released or not.
 
 The match clock lives on the boards (portable/safety.py): the board with the cord starts it, the
-supervisor relays the start to the other board (MATCH_START with the elapsed time), and each board
-ends it on its own clock, so the match ends on time even if the Pi hangs.
+supervisor relays the start to the other board (MATCH_START with the elapsed time; also to a board
+that restarted during the match), and each board ends it on its own clock, so the match ends on
+time even if the Pi hangs.
 """
 
 from pi import names
@@ -157,7 +158,7 @@ class Guard:
             elapsed = int(d["elapsed_ms"] + (now - t) * 1000.0)
             for p in ports:
                 st = self.boards.get(p.name)
-                if st is not None and st[1]["match"] == schema.MATCH_ARMED:
+                if st is not None and st[1]["match"] in (schema.MATCH_IDLE, schema.MATCH_ARMED):
                     p.link.send(schema.MATCH, (schema.MATCH_START, d["duration_ms"], elapsed))
 
     # ---- operator's requests --------------------------------------------------------------------

@@ -5,7 +5,8 @@ Both boards run one Safety each. The latch is set by an ESTOP message, by the bo
 input or by the end of the match, and is ended only by ESTOP_RELEASE (refused while the e-stop input
 is pressed): no command, zero or not, and no silence ends it. The match clock lives on the board, so
 the match ends on time even if the Pi hangs: armed by MATCH_ARM, started by the cord (pulled after
-it was seen in place) or by MATCH_START (the Pi relays the other board's start), ended after
+it was seen in place) or by MATCH_START (the Pi relays the other board's start, also to a board that
+restarted during the match), ended after
 duration_ms of this board's time. A board that restarts has no latch but starts timed out (nothing
 moves before a command), and the Pi, which holds its own latch, latches it again at once.
 """
@@ -92,7 +93,8 @@ class Safety:
             self._cord_seen_in = self.cord is not None and not self.cord.on
         elif cmd == schema.MATCH_DISARM and self.match == ARMED:
             self.match = IDLE
-        elif cmd == schema.MATCH_START and self.match == ARMED and duration_ms > 0:
+        elif cmd == schema.MATCH_START and self.match in (IDLE, ARMED) and duration_ms > 0:
+            # IDLE too: a board that restarted during the match takes it up again from the Pi
             self.match, self.duration_ms, self.elapsed_ms = RUNNING, duration_ms, float(elapsed_ms)
         else:
             self.refused += 1

@@ -322,6 +322,12 @@ def test_a_match_starts_only_armed_and_with_the_cord_seen_in_place_first():
     plain.run(200)
     assert plain.board.safety.match == schema.MATCH_ENDED
     assert _safety(plain)[-1][4] == schema.INPUT_NONE
+    rebooted = Bench()  # restarted during a match: idle, the Pi relays the running match to it
+    rebooted.hello()
+    rebooted.at(10, lambda: rebooted.pi.send(schema.MATCH, (schema.MATCH_START, 100000, 40000)))
+    rebooted.run(100)
+    assert rebooted.board.safety.match == schema.MATCH_RUNNING
+    assert 40000 < rebooted.board.safety.elapsed_ms < 40100
 
 
 def test_random_bytes_never_move_a_motor():
