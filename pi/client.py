@@ -320,31 +320,29 @@ class Watch:
                            for n, ln in sorted(links.items()))  # fmt: skip
         ch = st.get("boards", {}).get("chassis_status")
         faults = st.get("faults", [])
-        return (
-            [
-                pose_line(pose),
-                "rates: IMU %s Hz, camera %s Hz; camera age %s; %d poses rejected, %d gated"
-                % (
-                    _f(imu_hz, "%.0f"),
-                    _f(cam_hz),
-                    age,
-                    sum(st.get("camera", {}).get("rejected", {}).values()),
-                    st.get("filter", {}).get("gated", 0),
-                ),  # fmt: skip
-                "links: %s; chassis %s"
-                % (
-                    health or "none",
-                    names.chassis_state(ch["state"]) if ch else "silent",
-                ),  # fmt: skip
-                "last fault: %s"
-                % (
-                    ("%s: %s" % (names.node(faults[-1][1]), names.fault(faults[-1][2])))
-                    if faults
-                    else "none"
-                ),  # fmt: skip
-            ]
-            + [ln for ln in safety_lines(st.get("safety"))[:2] if "LATCHED" in ln or " left" in ln]
-        )
+        lines = [
+            pose_line(pose),
+            "rates: IMU %s Hz, camera %s Hz; camera age %s; %d poses rejected, %d gated"
+            % (
+                _f(imu_hz, "%.0f"),
+                _f(cam_hz),
+                age,
+                sum(st.get("camera", {}).get("rejected", {}).values()),
+                st.get("filter", {}).get("gated", 0),
+            ),  # fmt: skip
+            "links: %s; chassis %s"
+            % (health or "none", names.chassis_state(ch["state"]) if ch else "silent"),  # fmt: skip
+            "last fault: %s"
+            % (
+                ("%s: %s" % (names.node(faults[-1][1]), names.fault(faults[-1][2])))
+                if faults
+                else "none"
+            ),  # fmt: skip
+        ]
+        safety = [
+            ln for ln in safety_lines(st.get("safety"))[:2] if "LATCHED" in ln or " left" in ln
+        ]
+        return lines + safety
 
 
 def _connect(args):
