@@ -230,4 +230,14 @@ def table(results):
                 lines.append("| %s | %s | %.1f | %s | %s |" % (r["scenario"], e["kind"], e["t"],
                              "never" if e["recovered_s"] is None else "%.2f" % e["recovered_s"],
                              f(e["max_err_mm"])))  # fmt: skip
+    safe = [r for r in results if r.get("safety") or r.get("match")]
+    if safe:
+        lines += ["", "| scenario | e-stops | moved after e-stop mm | requests refused | match end to "
+                  "standstill s | moved after the end mm |", "|---|---|---|---|---|---|"]  # fmt: skip
+        for r in safe:
+            sf, m = r.get("safety") or {}, r.get("match") or {}
+            lines.append("| %s | %s | %s | %s | %s | %s |" % (
+                r["scenario"], sf.get("estops", "-"), f(sf.get("moved_after_estop_mm")),
+                len(sf.get("refused", [])), "-" if m.get("end_stop_s") is None else
+                "%.3f" % m["end_stop_s"], f(m.get("moved_after_end_mm"))))  # fmt: skip
     return "\n".join(lines)
