@@ -107,7 +107,9 @@ def _velocity(sup, req, now, client):
     sup.motion_end_by("velocity", now)  # a velocity cancels a running motion
     sup.target = (frame, vx * k, vy * k, wz)
     sup.target_t = now
-    return {"ok": True, "expires_s": s.cmd_timeout_s}
+    # Not blocked whatever the opponents (the operator's choice), but the footprint check is told.
+    twist = sup._body_target(now)
+    return {"ok": True, "expires_s": s.cmd_timeout_s, "clearance": sup.clearance_report(now, twist)}
 
 
 def _stop(sup, req, now, client):

@@ -7,10 +7,16 @@
     python -m pi.client lift home | height MM | speed MM_S | stop
     python -m pi.client gripper open | close | angles LEFT_DEG RIGHT_DEG
     python -m pi.client velocity VX VY WZ [--for S] [--frame body|table]   mm/s, mm/s, rad/s
+    python -m pi.client goto X Y THETA_DEG [--timeout S] [--v-max MM_S] [--wait]   table frame
+    python -m pi.client path X,Y,THETA_DEG[,V_MAX] ... [--timeout S] [--v-max MM_S] [--wait]
+    python -m pi.client cancel                  end the running goto or path (the robot stops)
+    python -m pi.client teleop [--step MM_S] [--turn-step RAD_S]   keyboard driving (bring-up)
 
 Every command takes --host, --port (or --config FILE: the supervisor's TOML, for api_host/api_port)
-and --json (the raw reply). Exit 0: done; 1: the supervisor refused (the message says why);
-2: no supervisor to talk to.
+and --json (the raw reply). Exit 0: done (with --wait: arrived); 1: the supervisor refused (the
+message says why), or the motion failed or was cancelled; 2: no supervisor to talk to, or a bad
+command line. goto and path give way to opponents (docs/motion.md); with --wait, Ctrl-C cancels
+the motion; without it the command returns once the motion has started.
 
 As a library:
 
@@ -33,7 +39,11 @@ import socket
 import sys
 import time
 
-from pi import names
+from pi import names, teleop
+
+
+OUTCOMES = ("arrived", "cancelled", "failed")  # how a motion ends (other events: started, waiting,
+# resumed: it stands for an opponent, then goes on)
 
 
 class ApiError(RuntimeError):
@@ -46,6 +56,7 @@ class Client:
         self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # no Nagle stall
         self._buf = b""
         self._events = {}  # motion id -> its outcome event, kept from lines read in between
+        self.on_event = None  # called with every motion event read (started, waiting, resumed, ...)
 
     def close(self):
         self.sock.close()
@@ -109,7 +120,11 @@ class Client:
         return self.request(op="cancel")
 
     def _note(self, ev):
-        if ev.get("event") == "motion" and ev.get("state") != "started":
+        if ev.get("event") != "motion":
+            return
+        if self.on_event is not None:
+            self.on_event(ev)
+        if ev.get("state") in OUTCOMES:
             self._events[ev["id"]] = ev
 
     def wait(self, motion_id=None, timeout=60.0, poll_s=0.05):
@@ -368,7 +383,93 @@ def _cmd(bot, args, out):
         bot.stop()
         out("velocity (%g, %g, %g) %s frame for %.1f s, then stop: sent" % (
             args.vx, args.vy, args.wz, args.frame, args.for_s))  # fmt: skip
+    elif c in ("goto", "path"):
+        return _motion_cmd(bot, args, out)
+    elif c == "cancel":
+        reply = bot.cancel()
+        if args.json:
+            out(json.dumps(reply))
+        else:
+            mid = reply.get("cancelled")
+            out("cancel: no motion was running" if mid is None else "cancel: motion %d cancelled" % mid)
+    elif c == "teleop":
+        return teleop.run(bot, args)
     return 0
+
+
+def waypoint(text):
+    """A path waypoint 'X,Y,THETA_DEG[,V_MAX]' (mm, mm, deg, mm/s) as the API has it (theta in rad)."""
+    try:
+        v = [float(p) for p in text.split(",")]
+    except ValueError:
+        v = []
+    if len(v) not in (3, 4) or not all(math.isfinite(a) for a in v):
+        raise argparse.ArgumentTypeError(
+            "waypoint %r is not X,Y,THETA_DEG[,V_MAX] (mm, mm, deg, mm/s), e.g. 1500,1000,90" % text
+        )
+    w = {"x": v[0], "y": v[1], "theta": math.radians(v[2])}
+    if len(v) == 4:
+        w["v_max"] = v[3]
+    return w
+
+
+def outcome_line(ev):
+    """A motion's outcome event in words."""
+    kind, mid, state = ev.get("kind", "motion"), ev.get("id"), ev.get("state")
+    given = ev.get("given_way_s") or 0.0
+    extra = ", %.1f s of it giving way to opponents" % given if given >= 0.05 else ""
+    if state == "arrived":
+        return "%s %s: arrived in %.2f s (profile %.2f s%s), %.1f mm and %.2f deg off the target" % (
+            kind, mid, ev.get("time_s", ev.get("elapsed_s", 0.0)), ev.get("profile_time_s", 0.0),
+            extra, ev.get("final_err_mm", 0.0), math.degrees(abs(ev.get("final_yaw_err_rad", 0.0))))  # fmt: skip
+    return "%s %s: %s after %.1f s%s: %s" % (kind, mid, state, ev.get("elapsed_s", 0.0), extra,
+                                             ev.get("why", "no reason given"))  # fmt: skip
+
+
+def _motion_cmd(bot, args, out):
+    """goto or path: start it; with --wait, follow it to its outcome (Ctrl-C cancels it)."""
+    limits = {}
+    if args.timeout is not None:
+        limits["timeout"] = args.timeout
+    if args.v_max is not None:
+        limits["v_max"] = args.v_max
+    if args.cmd == "goto":
+        reply = bot.request(op="goto", x=args.x, y=args.y, theta=math.radians(args.theta_deg),
+                            **limits)  # fmt: skip
+        where = "(%.0f, %.0f) mm, %.1f deg" % (args.x, args.y, args.theta_deg)
+    else:
+        reply = bot.request(op="path", waypoints=args.waypoints, **limits)
+        last = args.waypoints[-1]
+        where = "%d waypoints to (%.0f, %.0f) mm, %.1f deg" % (
+            len(args.waypoints), last["x"], last["y"], math.degrees(last["theta"]))  # fmt: skip
+    mid = reply["id"]
+    if args.json:
+        out(json.dumps(reply))
+    else:
+        out("%s %d: started to %s; profile %.2f s, timeout %.1f s%s" % (
+            args.cmd, mid, where, reply["profile_time_s"], reply["timeout_s"],
+            "" if args.wait else " (python -m pi.client cancel ends it)"))  # fmt: skip
+    if not args.wait:
+        return 0
+
+    def event(ev):
+        if ev.get("id") == mid and ev.get("state") in ("waiting", "resumed"):
+            if args.json:
+                out(json.dumps(ev))
+            elif ev["state"] == "waiting":
+                out("%s %d: waiting: %s" % (args.cmd, mid, ev.get("why", "giving way")))
+            else:
+                out("%s %d: resumed after %.1f s" % (args.cmd, mid, ev.get("waited_s", 0.0)))
+
+    bot.on_event = event
+    try:
+        ev = bot.wait(mid, timeout=math.inf)
+    except KeyboardInterrupt:
+        bot.on_event = None
+        bot.cancel()
+        ev = bot.wait(mid, timeout=5.0)
+    out(json.dumps(ev) if args.json else outcome_line(ev))
+    return 0 if ev.get("state") == "arrived" else 1
 
 
 def main(argv=None, out=print):
@@ -415,7 +516,44 @@ def main(argv=None, out=print):
     v.add_argument(
         "--frame", choices=("body", "table"), default="body", help="(default: %(default)s)"
     )
+    gt = sub.add_parser("goto", help="drive to a table pose, closed loop, giving way to opponents")
+    gt.add_argument("x", type=float, help="mm, table frame")
+    gt.add_argument("y", type=float, help="mm, table frame")
+    gt.add_argument("theta_deg", type=float, metavar="THETA_DEG", help="deg, counter-clockwise")
+    pt = sub.add_parser("path", help="drive through waypoints without stopping between them")
+    pt.add_argument("waypoints", type=waypoint, nargs="+", metavar="X,Y,THETA_DEG[,V_MAX]",
+                    help="mm, mm, deg[, mm/s on the leg to it], e.g. 500,500,0 1500,1000,90")  # fmt: skip
+    for m in (gt, pt):
+        m.add_argument("--timeout", type=float, help="s of driving before it fails (time given "
+                       "way to opponents not counted; default: from the profile time)")  # fmt: skip
+        m.add_argument("--v-max", type=float, help="mm/s (default: the [motion] v_max)")
+        m.add_argument("--wait", action="store_true",
+                       help="wait for the outcome and print it; exit 0 only if it arrived")  # fmt: skip
+    sub.add_parser("cancel", help="end the running goto or path (the robot stops)")
+    tp = sub.add_parser("teleop", help="drive with the keyboard (bring-up); every exit stops",
+                        description=teleop.__doc__,
+                        formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    tp.add_argument("--step", type=float, default=100.0,
+                    help="mm/s added per key press (default: %(default)s)")  # fmt: skip
+    tp.add_argument("--turn-step", type=float, default=0.3,
+                    help="rad/s added per key press (default: %(default)s)")  # fmt: skip
+    tp.add_argument("--max", type=float, default=600.0, help="mm/s per axis (default: %(default)s)")
+    tp.add_argument("--max-turn", type=float, default=2.0,
+                    help="rad/s (default: %(default)s)")  # fmt: skip
+    tp.add_argument(
+        "--frame", choices=("body", "table"), default="body", help="(default: %(default)s)"
+    )
     args = ap.parse_args(argv)
+    if args.cmd in ("goto", "path"):
+        for key in ("timeout", "v_max"):
+            v = getattr(args, key)
+            if v is not None and not (math.isfinite(v) and v > 0):
+                ap.error("--%s must be a number > 0" % key.replace("_", "-"))
+    if args.cmd == "teleop":
+        for key in ("step", "turn_step", "max", "max_turn"):
+            v = getattr(args, key)
+            if not (math.isfinite(v) and v > 0):
+                ap.error("--%s must be a number > 0" % key.replace("_", "-"))
     if args.cmd == "watch" and not 0.1 <= args.hz <= 50:
         ap.error("--hz must be within 0.1 to 50")
     try:

@@ -31,6 +31,7 @@ import math
 
 import numpy as np
 
+from pi import clearance
 from portable import mecanum
 
 _STEP_MM = 2.0  # sample spacing along the path (q metric)
@@ -39,6 +40,7 @@ _STEP_MM = 2.0  # sample spacing along the path (q metric)
 # narrower band would hunt from side to side.
 _HOLD = 0.75
 _TWO_PI = 2.0 * math.pi
+_RESUME_MM = 20.0  # a motion standing for an opponent goes on once this much more way is free
 
 
 def wrap(a):
@@ -71,6 +73,30 @@ class Plan:
         self.n_waypoints = n_waypoints
         ds = np.diff(s)
         self.dir = np.diff(q, axis=0) / np.maximum(ds, 1e-12)[:, None] if len(s) > 1 else None
+
+    def progress(self, tau):
+        """(s, sd) at tau (s) from the start: how far along the plan (q metric, mm) and how fast."""
+        if self.dir is None or tau >= self.duration:
+            return float(self.s[-1]), 0.0
+        tau = max(0.0, tau)
+        k = min(int(np.searchsorted(self.t, tau, side="right")) - 1, len(self.t) - 2)
+        dt = self.t[k + 1] - self.t[k]
+        v0, v1 = self.sd[k], self.sd[k + 1]
+        u = tau - self.t[k]
+        acc = (v1 - v0) / dt if dt > 0 else 0.0
+        return float(self.s[k] + v0 * u + 0.5 * acc * u * u), float(v0 + acc * u)
+
+    def way(self, s0, s1, step=10.0):
+        """The plan's poses (N x 3: x, y, theta) from s0 to s1 (mm along it, q metric) about every
+        step mm, and the s of each."""
+        i0 = int(np.searchsorted(self.s, s0, side="left"))
+        i1 = int(np.searchsorted(self.s, s1, side="right"))
+        i1 = max(i1, i0 + 1)
+        idx = np.arange(i0, min(i1, len(self.s)), max(1, int(step / _STEP_MM)))
+        if len(idx) == 0 or idx[-1] != min(i1, len(self.s)) - 1:
+            idx = np.append(idx, min(i1, len(self.s)) - 1)
+        q = self.q[idx]
+        return np.column_stack([q[:, 0], q[:, 1], q[:, 2] / self.L]), self.s[idx]
 
     def at(self, tau):
         """Planned (x, y, theta) and table twist (vx, vy, wz) at tau (s) from the start."""
@@ -235,7 +261,8 @@ class Controller:
         self._next_id += 1
         self.active = {"id": mid, "kind": goal["kind"], "plan": p, "t0": t, "timeout": timeout,
                        "since": None, "phase": "moving", "lim": lim, "window": [],
-                       "first_in": None}  # fmt: skip
+                       "first_in": None, "t_last": t, "lost": 0.0, "rate": 1.0, "u": 0.0,
+                       "wait_since": None, "give_way": None}  # fmt: skip
         self.events.append({"event": "motion", "id": mid, "state": "started", "kind": goal["kind"],
                             "profile_time_s": p.duration, "target": self._target(p)})  # fmt: skip
         return mid
@@ -260,6 +287,8 @@ class Controller:
             res["final_yaw_err_rad"] = eth
         if outcome == "arrived":
             res["time_s"] = m["since"] - m["t0"]
+        if m["lost"] > 0.0:
+            res["given_way_s"] = m["lost"]  # plan time held back for opponents
         self.last = res
         self.events.append(res)
         return res
@@ -275,23 +304,31 @@ class Controller:
     def _error(pose, ref):
         return ref[0] - pose[0], ref[1] - pose[1], wrap(ref[2] - pose[2])
 
-    def update(self, t, pose, dt):
+    def update(self, t, pose, dt, opponents=None):
         """Body twist (mm/s, mm/s, rad/s) to send now (t s, pose (x, y, theta)); dt: the command
-        period (s). The zero twist (ramped) when no motion runs."""
+        period (s). The zero twist (ramped) when no motion runs. opponents: [(marker, (ax, ay, bx,
+        by, r))], the capsules of pi.clearance.Tracks.capsules: the motion gives way to them."""
         ms = self.ms
         m = self.active
         if m is None:
             return self._send((0.0, 0.0, 0.0), dt)
         p = m["plan"]
-        tau = t - m["t0"]
+        # Plan time: the clock less what giving way held back (rate < 1 over the last step).
+        h = min(max(t - m["t_last"], 0.0), 0.2)
+        m["t_last"] = t
+        m["lost"] += (1.0 - m["rate"]) * h
+        tau = t - m["t0"] - m["lost"]
         if tau > m["timeout"]:
-            self.fail(t, pose, "timeout after %.1f s" % tau)
+            self.fail(t, pose, "timeout after %.1f s%s" % (t - m["t0"], (
+                " (%.1f s of it giving way)" % m["lost"]) if m["lost"] >= 0.05 else ""))  # fmt: skip
             return self._send((0.0, 0.0, 0.0), dt)
         ex, ey, eth = self._error(pose, p.goal)
         dist = math.hypot(ex, ey)
         vel = self._velocity(t, pose)
         if tau >= p.duration - ms.approach_s:
             m["phase"] = "approach"
+            if self._hold(m, t, pose, opponents, p.progress(tau)[0], approach=True):
+                return self._waiting(t, pose, dt)
             win = m["window"]
             win.append((t, pose[0], pose[1], pose[2]))
             while win[0][0] < t - ms.settle_s:
@@ -312,8 +349,15 @@ class Controller:
                 m["since"] = None
             twist = self._approach(ex, ey, eth, dist, pose[2], vel, m["lim"])
         else:
+            m["phase"] = "moving"
+            s_ref, sd = p.progress(tau)
+            if self._hold(m, t, pose, opponents, s_ref, sd=sd, h=h):
+                if t - m["wait_since"] > ms.wait_timeout_s:
+                    return self._waiting(t, pose, dt)
+            r = m["rate"]
             ref, _ = p.at(tau)
-            _r, ff = p.at(tau + ms.lead_s)
+            _r, ff = p.at(tau + ms.lead_s * r)
+            ff = (ff[0] * r, ff[1] * r, ff[2] * r)
             rx, ry, rth = self._error(pose, ref)
             if math.hypot(rx, ry) > ms.track_max:
                 self.fail(t, pose, "blocked: %.0f mm behind the plan" % math.hypot(rx, ry))
@@ -326,6 +370,80 @@ class Controller:
             bx, by = mecanum.table_to_body(ff[0] + fx, ff[1] + fy, pose[2])
             twist = (bx, by, ff[2] + fw)
         return self._send(twist, dt)
+
+    # ---- giving way to opponents (pi/clearance.py) ----------------------------------------------
+    def _hold(self, m, t, pose, opponents, s_ref, sd=0.0, h=0.0, approach=False):
+        """Set m["rate"], how fast the plan's time runs from now (0: stand, 1: as planned), from the
+        way ahead: the footprint along the plan from s_ref (mm) is checked against the opponents,
+        and the speed along it is kept within a braking curve (lim.a) that ends clearance_mm before
+        the first pose too close. The final approach only stands or goes. True: stand."""
+        ms = self.ms
+        a = m["lim"].a
+        p = m["plan"]
+        block = None
+        if ms.give_way and opponents:
+            u = m["u"]
+            reach = p.s[-1] if approach else s_ref + u * u / (2.0 * a) + ms.lookahead_mm + u * h
+            poses, s_of = p.way(s_ref, reach)
+            if approach:
+                goal = p.goal
+                poses = np.vstack([poses, [goal]])
+                s_of = np.append(s_of, p.s[-1])
+            caps = [c for _mk, c in opponents]
+            d, which = clearance.footprint_clearance(
+                np.vstack([[pose[0], pose[1], pose[2]], poses]), ms.footprint_length_mm,
+                ms.footprint_width_mm, caps)  # fmt: skip
+            k = clearance.first_block(d, ms.clearance_mm)
+            if k is not None:
+                mk, c = opponents[int(which[k])]
+                # The last pose before the first one too close: the plan may go that far.
+                free = float(s_of[k - 2]) - s_ref if k >= 2 else 0.0
+                block = {"marker": mk, "x": c[0], "y": c[1], "clearance_mm": float(d[k]),
+                         "ahead_mm": max(0.0, free)}  # fmt: skip
+        m["give_way"] = block
+        ahead = math.inf if block is None else block["ahead_mm"]
+        # Standing, the robot goes again once the way is free RESUME_MM beyond the stop, not at the
+        # first mm a noisy track gives back (it would creep toward the opponent and never time out).
+        hold = ahead <= 0.0 or (m["wait_since"] is not None and ahead < _RESUME_MM)
+        if approach:
+            hold = block is not None
+        if hold:
+            m["rate"] = m["u"] = 0.0
+        elif approach:
+            m["rate"], m["u"] = 1.0, 0.0
+        else:
+            u = min(sd, math.sqrt(2.0 * a * ahead))
+            if m["rate"] < 1.0:
+                u = min(u, m["u"] + a * h)  # resume at the plan's acceleration
+            m["rate"] = min(1.0, u / sd) if sd > 1e-6 else 1.0
+            m["u"] = u
+        standing = hold
+        if standing and m["wait_since"] is None:
+            m["wait_since"] = t
+            self.events.append({"event": "motion", "id": m["id"], "kind": m["kind"],
+                                "state": "waiting", "why": self._way_words(block)})  # fmt: skip
+        elif not standing and m["wait_since"] is not None:
+            self.events.append({"event": "motion", "id": m["id"], "kind": m["kind"],
+                                "state": "resumed", "waited_s": t - m["wait_since"]})  # fmt: skip
+            m["wait_since"] = None
+        return standing
+
+    @staticmethod
+    def _way_words(block):
+        if block is None:
+            return "giving way"
+        return "giving way to opponent %s at (%.0f, %.0f) mm" % (block["marker"], block["x"],
+                                                                  block["y"])  # fmt: skip
+
+    def _waiting(self, t, pose, dt):
+        """Stand for an opponent; fail once the robot has stood for wait_timeout_s."""
+        m = self.active
+        waited = t - m["wait_since"]
+        if waited > self.ms.wait_timeout_s:
+            b = m["give_way"]
+            self.fail(t, pose, "blocked by an opponent for %.1f s%s" % (waited, "" if b is None else
+                      " (marker %s at (%.0f, %.0f) mm)" % (b["marker"], b["x"], b["y"])))  # fmt: skip
+        return self._send((0.0, 0.0, 0.0), dt)
 
     def _settled(self, win, pose):
         """True when the estimate held still over the settle window (within still_mm, still_rad):
@@ -398,5 +516,11 @@ class Controller:
                 ex, ey, eth = self._error(pose, p.goal)
                 a["remaining_mm"] = math.hypot(ex, ey)
                 a["remaining_yaw_rad"] = eth
+            a["given_way_s"] = m["lost"]
+            if m["give_way"] is not None:  # slowed or standing for an opponent
+                a["phase"] = "waiting" if m["wait_since"] is not None else "giving way"
+                a["giving_way"] = dict(m["give_way"])
+                if m["wait_since"] is not None:
+                    a["giving_way"]["waiting_s"] = t - m["wait_since"]
             out["active"] = a
         return out

@@ -25,7 +25,7 @@ import socket
 import sys
 import time
 
-from pi import api, live, models, motion, motion_api
+from pi import api, clearance, live, models, motion, motion_api
 from pi.api import ApiError
 from pi.ekf import yaw_from_quaternion
 from pi.health import Health
@@ -146,6 +146,7 @@ class Supervisor:
         self.ms = motion_settings(cfg.get("motion"))
         self.motion = motion.Controller(self.ms, s.accel_lin, s.accel_ang)
         self.motion_owner = None  # the client that started the running motion (gets its events)
+        self.tracks = clearance.Tracks(self.ms.opponent_stale_s)  # opponents motion gives way to
         self.seen = {}  # board name -> time (s) of its last message
 
     # ---- the loop --------------------------------------------------------------------------
@@ -280,6 +281,9 @@ class Supervisor:
         if marker != self.s.marker_id:
             self.counters["other_markers"] += 1
             self.opponents[marker] = (now, x, y, theta)
+            # Tracked at the time the camera saw it: the datagram's age and the camera delay before now.
+            delay = self.delay_status().get("cam_delay_s", 0.0)
+            self.tracks.see(marker, now - age_ms / 1000.0 - delay, x, y)
             return False
         self.counters["poses"] += 1
         self.last_cam = now
@@ -529,6 +533,7 @@ class Supervisor:
                           for t, n, c, d in self.faults[-10:]],
             "opponents": {str(k): v for k, v in self.opponents.items()},
             "motion": self.motion.status(now, self._pose3()),
+            "clearance": self.clearance_report(now),
             "log": self.log_path,
             "health": {"ok": not h.active, "warnings": dict(h.active), "imu_hz": h.imu_hz,
                        "imu_age_s": self.imu_age(now), "imu_stale": self._imu_lost(now),
@@ -586,7 +591,47 @@ class Supervisor:
         if why:
             self.motion.fail(now, self._pose3(), why)
             return 0.0, 0.0, 0.0
-        return self.motion.update(now, self._pose3(), dt)
+        return self.motion.update(now, self._pose3(), dt, self.opponent_capsules(now))
+
+    # ---- giving way to opponents (pi/clearance.py) ---------------------------------------------------
+    def opponent_capsules(self, now):
+        """[(marker, (ax, ay, bx, by, r))] of the opponents tracked now (pi.clearance.Tracks)."""
+        ms = self.ms
+        return self.tracks.capsules(now, ms.opponent_predict_s, ms.opponent_radius_mm)
+
+    def clearance_report(self, now, twist=None):
+        """The footprint check (JSON-ready): our footprint against the tracked opponents where the
+        robot stands and, given a body twist (mm/s, mm/s, rad/s), along the way it drives for its
+        stopping distance + lookahead_mm (at most 2 s): clearance_mm, opponents (tracked now),
+        nearest_mm and nearest_marker (now), way_mm and way_marker (along the twist), warning."""
+        ms = self.ms
+        out = {"clearance_mm": ms.clearance_mm, "opponents": [
+            {"marker": m, "x": x, "y": y, "vx": vx, "vy": vy, "age_s": age}
+            for m, x, y, vx, vy, age in self.tracks.live(now)]}  # fmt: skip
+        pose = self._pose3()
+        caps = self.opponent_capsules(now)
+        if pose is None or not caps:
+            return out
+        size = (ms.footprint_length_mm, ms.footprint_width_mm)
+        d, k = clearance.footprint_clearance([pose], *size, [c for _m, c in caps])
+        out["nearest_mm"], out["nearest_marker"] = float(d[0]), caps[int(k[0])][0]
+        words = []
+        if d[0] < ms.clearance_mm:
+            words.append("opponent %s is %.0f mm from the footprint" % (caps[int(k[0])][0], d[0]))
+        if twist is not None:
+            v = math.hypot(twist[0], twist[1])
+            a = ms.accel_frac * self.s.accel_lin
+            horizon = min(2.0, (v * v / (2.0 * a) + ms.lookahead_mm) / max(v, 1e-9))
+            way = clearance.twist_way(pose, twist, horizon)
+            dw, kw = clearance.footprint_clearance(way, *size, [c for _m, c in caps])
+            i = int(dw.argmin())
+            out["way_mm"], out["way_marker"] = float(dw[i]), caps[int(kw[i])][0]
+            if clearance.first_block(dw, ms.clearance_mm) is not None:
+                words.append("this velocity takes the footprint within %.0f mm of opponent %s in "
+                             "%.1f s" % (dw[i], caps[int(kw[i])][0], i * horizon / (len(way) - 1)))  # fmt: skip
+        if words:
+            out["warning"] = "; ".join(words) + " (clearance %.0f mm)" % ms.clearance_mm
+        return out
 
     def _motion_events(self):
         """Push motion starts and outcomes to subscribers and to the client that asked."""
