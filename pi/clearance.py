@@ -108,10 +108,10 @@ def box_box(ax, ay, ath, a_size, bx, by, bth, b_size):
     # Disjoint convex polygons: the closest pair has a corner of one of them; touching or overlapping
     # ones have an edge of one that meets the other (a corner inside, or edges that cross).
     d = np.full(np.shape(ax), np.inf)
-    for (cx, cy) in cb:
+    for cx, cy in cb:
         px, py = to_body(ax, ay, ath, cx, cy)
         d = np.minimum(d, np.maximum(box_point(px, py, ahl, ahw), 0.0))
-    for (cx, cy) in ca:
+    for cx, cy in ca:
         px, py = to_body(bx, by, bth, cx, cy)
         d = np.minimum(d, np.maximum(box_point(px, py, bhl, bhw), 0.0))
     for i in range(4):  # B's edges against A: 0 where one crosses A

@@ -41,7 +41,6 @@ import time
 
 from pi import names, teleop
 
-
 OUTCOMES = ("arrived", "cancelled", "failed")  # how a motion ends (other events: started, waiting,
 # resumed: it stands for an opponent, then goes on)
 
@@ -391,7 +390,11 @@ def _cmd(bot, args, out):
             out(json.dumps(reply))
         else:
             mid = reply.get("cancelled")
-            out("cancel: no motion was running" if mid is None else "cancel: motion %d cancelled" % mid)
+            out(
+                "cancel: no motion was running"
+                if mid is None
+                else "cancel: motion %d cancelled" % mid
+            )
     elif c == "teleop":
         return teleop.run(bot, args)
     return 0
@@ -421,7 +424,8 @@ def outcome_line(ev):
     if state == "arrived":
         return "%s %s: arrived in %.2f s (profile %.2f s%s), %.1f mm and %.2f deg off the target" % (
             kind, mid, ev.get("time_s", ev.get("elapsed_s", 0.0)), ev.get("profile_time_s", 0.0),
-            extra, ev.get("final_err_mm", 0.0), math.degrees(abs(ev.get("final_yaw_err_rad", 0.0))))  # fmt: skip
+            extra, ev.get("final_err_mm", 0.0),
+            math.degrees(abs(ev.get("final_yaw_err_rad", 0.0))))  # fmt: skip
     return "%s %s: %s after %.1f s%s: %s" % (kind, mid, state, ev.get("elapsed_s", 0.0), extra,
                                              ev.get("why", "no reason given"))  # fmt: skip
 

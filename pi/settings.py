@@ -176,14 +176,14 @@ MOTION = (
     # Giving way (pi/clearance.py): goto and path keep clearance_mm between our footprint and an
     # opponent's along the way they are about to drive, stand while it is taken, go on once it is free.
     ("give_way", 1, 0, 1, "0/1", "1: goto and path slow down and stand for opponents (0: drive through)"),
-    ("clearance_mm", 100.0, 0.0, 1000.0, "mm", "goto and path keep this between our footprint and an opponent's"),
+    ("clearance_mm", 100.0, 0.0, 1000.0, "mm", "goto and path keep this between our footprint and an opponent"),
     ("footprint_length_mm", 300.0, 50.0, 2000.0, "mm", "our footprint along the body x, centred on the robot"),
     ("footprint_width_mm", 300.0, 50.0, 2000.0, "mm", "our footprint along the body y, centred on the robot"),
-    ("opponent_radius_mm", 220.0, 10.0, 1000.0, "mm", "an opponent is a disc this wide around its marker (300 x 300: 212)"),
+    ("opponent_radius_mm", 220.0, 10.0, 1000.0, "mm", "radius of the disc an opponent is (300 x 300 mm: 212)"),
     ("lookahead_mm", 300.0, 0.0, 5000.0, "mm", "the way is checked this far beyond the stopping distance"),
-    ("opponent_predict_s", 1.0, 0.0, 5.0, "s", "an opponent also takes where its tracked velocity takes it in this time"),
-    ("opponent_stale_s", 1.0, 0.05, 10.0, "s", "an opponent's track is forgotten this long after its last pose"),
-    ("wait_timeout_s", 5.0, 0.1, 600.0, "s", "a motion standing for an opponent this long fails (the reason says who)"),
+    ("opponent_predict_s", 1.0, 0.0, 5.0, "s", "an opponent takes the way its velocity gives it in this"),
+    ("opponent_stale_s", 1.0, 0.05, 10.0, "s", "an opponent is forgotten this long after its last pose"),
+    ("wait_timeout_s", 5.0, 0.1, 600.0, "s", "a motion standing for an opponent this long fails (says who)"),
 )
 # fmt: on
 
