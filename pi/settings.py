@@ -181,7 +181,7 @@ MOTION = (
     ("footprint_width_mm", 300.0, 50.0, 2000.0, "mm", "our footprint along the body y, centred on the robot"),
     ("opponent_radius_mm", 220.0, 10.0, 1000.0, "mm", "radius of the disc an opponent is (300 x 300 mm: 212)"),
     ("lookahead_mm", 300.0, 0.0, 5000.0, "mm", "the way is checked this far beyond the stopping distance"),
-    ("opponent_predict_s", 1.0, 0.0, 5.0, "s", "an opponent takes the way its velocity gives it in this"),
+    ("opponent_predict_s", 2.0, 0.0, 5.0, "s", "an opponent takes the way its velocity gives it in this"),
     ("opponent_stale_s", 1.0, 0.05, 10.0, "s", "an opponent is forgotten this long after its last pose"),
     ("wait_timeout_s", 5.0, 0.1, 600.0, "s", "a motion standing for an opponent this long fails (says who)"),
 )

@@ -21,7 +21,7 @@ try:
     from pi.plots import summary_plot
     from pi.progress import Progress
     from sim import kidnap, report, scenario
-    from sim.metrics import event_metrics
+    from sim.metrics import event_metrics, opponent_clearance
 except ModuleNotFoundError as _e:
     sys.exit(
         "sim: this Python (%s) has no %s: the simulator needs the development set. Run `make setup`"
@@ -161,6 +161,7 @@ def run_one(sc, mode, out_dir, json_path=None, plot_path=None, progress=print, l
             result["opponents"] = {"mistaken_for_ours": camera.mistaken,
                                    "rmse_mm": {k: v["rmse_mm"] for k, v in opp.items()},
                                    "poses": {k: v["poses"] for k, v in opp.items()}}  # fmt: skip
+            result["opponents"].update(opponent_clearance(sc, truth, camera.opponents.values()))
         if sc["events"]:
             result["events"] = event_metrics(sc, estimates["ekf"], truth, camera.cam_log)
         cam_log = camera.log
@@ -180,6 +181,11 @@ def run_one(sc, mode, out_dir, json_path=None, plot_path=None, progress=print, l
         )
         result["links"] = status.get("links")
         result["t_start"] = t_start
+        if sc["opponents"]:
+            from sim.opponents import Opponent
+
+            opps = [Opponent(sc, o) for o in sc["opponents"]]
+            result["opponents"] = opponent_clearance(sc, truth, opps)
         cam_log = [(c[0] - t_start, c[1], c[2], c[3], c[1], c[2], c[3], None) for c in cam_log]
     report.write(result, estimates, truth, cam_log, json_path, plot_path)
     return result

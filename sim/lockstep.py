@@ -6,6 +6,7 @@ supervisor (no sockets: its board links are the boards' simulated UARTs) fuses e
 commands the chassis. Faster than real time.
 """
 
+import math
 import os
 import time
 
@@ -67,8 +68,23 @@ def supervisor_config(sc, log_dir):
             "log_format": "both",  # an MCAP recording beside the CSV
         },  # fmt: skip
         models.section_of("ekf"): filt,  # the supervisor runs the default filter
-        "motion": dict(sc["motion"]),
+        "motion": motion_config(sc),
     }
+
+
+def motion_config(sc):
+    """The supervisor's [motion] for a scenario: its overrides, and, unless they set them, our
+    footprint from the robot's body and the opponents' disc from the largest opponent (half its
+    diagonal), as a team sets them for its robot and the one it meets."""
+    mo = dict(sc["motion"])
+    body = sc["robot"]["body_mm"]
+    if body is not None:
+        mo.setdefault("footprint_length_mm", float(body[0]))
+        mo.setdefault("footprint_width_mm", float(body[1]))
+    if sc["opponents"]:
+        r = max(0.5 * math.hypot(o["body_mm"][0], o["body_mm"][1]) for o in sc["opponents"])
+        mo.setdefault("opponent_radius_mm", round(r, 1))
+    return mo
 
 
 def run(sc, out_dir, progress=print):

@@ -92,6 +92,41 @@ def motion_metrics(records, truth):
     return out
 
 
+def footprint(sc):
+    """Our robot's footprint (length, width mm) in a scenario: its body, else the supervisor's
+    [motion] footprint setting."""
+    if sc["robot"]["body_mm"] is not None:
+        return float(sc["robot"]["body_mm"][0]), float(sc["robot"]["body_mm"][1])
+    from pi.settings import motion_settings
+
+    ms = motion_settings(sc["motion"])
+    return ms.footprint_length_mm, ms.footprint_width_mm
+
+
+def opponent_clearance(sc, truth, opponents):
+    """min_clearance_mm: the closest our footprint came to any opponent's (true poses, 0 = touching;
+    None without opponents); contacts: how many times they touched (each touch counted once, however
+    long it lasts); per_opponent: both per marker id. opponents: sim.opponents.Opponent."""
+    from pi.clearance import box_box
+
+    size = footprint(sc)
+    t = truth[:, 0]
+    out = {"min_clearance_mm": None, "contacts": 0, "per_opponent": {}}
+    for o in opponents:
+        i = np.clip(np.round(t / o.STEP).astype(int), 0, len(o.track) - 1)
+        r = o.track[i]
+        d = box_box(truth[:, 1], truth[:, 2], truth[:, 3], size, r[:, 1], r[:, 2], r[:, 3],
+                    o.body_mm[:2])  # fmt: skip
+        touch = d <= 0.0
+        n = int(touch[0]) + int(np.count_nonzero(touch[1:] & ~touch[:-1])) if len(d) else 0
+        low = float(d.min()) if len(d) else None
+        out["per_opponent"][str(o.marker_id)] = {"min_clearance_mm": low, "contacts": n}
+        out["contacts"] += n
+        if low is not None and (out["min_clearance_mm"] is None or low < out["min_clearance_mm"]):
+            out["min_clearance_mm"] = low
+    return out
+
+
 RECOVERED_MM = 10.0  # an event is over for the filter once its error is back under this
 HOLD_S = 0.5  # ... and stays there this long
 CAMERA_OK_MM = 10.0  # the vision server's camera centre this near the true one: replaced

@@ -17,6 +17,8 @@ STEP_S = 0.005
 class Opponent:
     """pose(t) -> (x mm, y mm, theta rad); twist(t) -> table-frame (vx mm/s, vy mm/s, wz rad/s)."""
 
+    STEP = STEP_S  # s between rows of track
+
     def __init__(self, sc, o):
         self.marker_id = o["marker_id"]
         self.marker_height = float(o["marker_height_mm"])

@@ -213,16 +213,16 @@ def table(results):
                 )  # fmt: skip
     match = [r for r in results if r.get("opponents") or r.get("events")]
     if match:
-        lines += ["", "| scenario | opponent poses taken for ours | opponents' tracking RMSE mm |",
-                  "|---|---|---|"]  # fmt: skip
+        lines += ["", "| scenario | opponent poses taken for ours | opponents' tracking RMSE mm "
+                  "| closest footprints mm | contacts |", "|---|---|---|---|---|"]  # fmt: skip
         for r in match:
             o = r.get("opponents") or {}
             rm = ", ".join(
                 "%s: %s" % (k, f(v)) for k, v in sorted((o.get("rmse_mm") or {}).items())
             )
-            lines.append(
-                "| %s | %s | %s |" % (r["scenario"], o.get("mistaken_for_ours", "-"), rm or "-")
-            )
+            lines.append("| %s | %s | %s | %s | %s |" % (
+                r["scenario"], o.get("mistaken_for_ours", "-"), rm or "-",
+                f(o.get("min_clearance_mm")), o.get("contacts", "-")))  # fmt: skip
         lines += ["", "| scenario | event | t s | ekf back under 10 mm after s | ekf max error mm |",
                   "|---|---|---|---|---|"]  # fmt: skip
         for r in match:
