@@ -12,6 +12,7 @@ process dies without one, the supervisor lets the velocity lapse after cmd_timeo
 not blocked by opponents; the supervisor's footprint check is shown on the status line.
 """
 
+import math
 import os
 import select
 import signal
@@ -49,21 +50,20 @@ class Keys:
 
     def __init__(self, step, turn_step, v_max, w_max):
         self.step, self.turn_step, self.v_max, self.w_max = step, turn_step, v_max, w_max
+        self.count = [0, 0, 0]  # steps asked per axis
         self.twist = [0.0, 0.0, 0.0]
 
     def press(self, key):
         """'quit', 'stop', 'move' or None (not a key of ours)."""
-        if key in QUIT_KEYS:
-            self.twist = [0.0, 0.0, 0.0]
-            return "quit"
-        if key in STOP_KEYS:
-            self.twist = [0.0, 0.0, 0.0]
-            return "stop"
+        if key in QUIT_KEYS or key in STOP_KEYS:
+            self.count, self.twist = [0, 0, 0], [0.0, 0.0, 0.0]
+            return "quit" if key in QUIT_KEYS else "stop"
         if key in AXIS_KEYS:
             axis, sign = AXIS_KEYS[key]
             step, top = (self.turn_step, self.w_max) if axis == 2 else (self.step, self.v_max)
-            v = round((self.twist[axis] + sign * step) / step) * step  # no drift from float sums
-            self.twist[axis] = max(-top, min(top, v))
+            n = math.ceil(top / step - 1e-9)  # the last step may be short: it ends at the maximum
+            self.count[axis] = max(-n, min(n, self.count[axis] + sign))
+            self.twist[axis] = max(-top, min(top, self.count[axis] * step))
             return "move"
         return None
 
@@ -72,7 +72,14 @@ def run(bot, args, out=print, fd=None, write=None):
     """Drive from the keyboard until a quit key, the end of the input or a lost terminal; a stop is
     sent on every way out. fd: the input (default stdin); write: the terminal output. Returns 0."""
     fd = sys.stdin.fileno() if fd is None else fd
-    write = write or (lambda text: (sys.stdout.write(text), sys.stdout.flush()))
+    raw_write = write or (lambda text: (sys.stdout.write(text), sys.stdout.flush()))
+
+    def write(text):
+        try:
+            raw_write(text)
+        except OSError:  # EIO: the terminal is gone
+            raise _Hangup() from None
+
     tty_in = os.isatty(fd)
     saved = None
     if tty_in:
@@ -118,8 +125,9 @@ def run(bot, args, out=print, fd=None, write=None):
     except _Hangup:
         why = "terminal lost or asked to end"
     finally:
-        for sig, h in old.items():
-            signal.signal(sig, h)
+        for sig in old:  # a second hangup must not cut the stop short
+            signal.signal(sig, signal.SIG_IGN)
+        stopped = _stop(bot)
         if saved is not None:
             import termios
 
@@ -127,10 +135,11 @@ def run(bot, args, out=print, fd=None, write=None):
                 termios.tcsetattr(fd, termios.TCSADRAIN, saved)
             except termios.error:
                 pass  # the terminal is gone
-        stopped = _stop(bot)
+        for sig, h in old.items():
+            signal.signal(sig, h)
     try:
         write(("\n" if tty_in else "") + "teleop: %s: %s\n" % (why, stopped))
-    except OSError:
+    except _Hangup:
         pass
     return 0
 
