@@ -85,6 +85,7 @@ def motion_metrics(records, truth):
             m["inner_waypoints"] = [[w["x"], w["y"], math.degrees(w["theta"])]
                                     for w in r["targets"][:-1]]  # fmt: skip
         m["reached"] = ev.get("state") == "arrived"
+        m["given_way_s"] = ev.get("given_way_s", 0.0)  # plan time held back for opponents
         if ev.get("final_err_mm") is not None:  # the supervisor's own view: estimate vs target
             m["est_final_err_mm"] = ev["final_err_mm"]
             m["est_final_yaw_err_deg"] = abs(math.degrees(ev["final_yaw_err_rad"]))
