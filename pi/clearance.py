@@ -126,7 +126,7 @@ class Tracks:
     """Other robots' markers as the camera sees them: position and velocity of each (table frame),
     forgotten stale_s after their last pose (capture time, s)."""
 
-    WINDOW_S = 0.3  # the velocity is fitted over this much of a track
+    WINDOW_S = 0.2  # s: the velocity is fitted over this much of a track (6 poses at 30 Hz)
     V_CAP = 2500.0  # mm/s: a faster jump is another robot (or a wrong pose): the track starts again
     V_FLOOR = 30.0  # mm/s: slower is a standing robot's noise (treated as standing)
 
@@ -158,7 +158,7 @@ class Tracks:
                 del self._h[marker]
                 continue
             vx = vy = 0.0
-            if h[-1][0] - h[0][0] >= 0.1:  # least squares over the window
+            if h[-1][0] - h[0][0] >= 0.06:  # least squares over the window (3 poses at 30 Hz)
                 a = np.asarray(h)
                 tm = a[:, 0] - a[:, 0].mean()
                 den = float(tm @ tm)
