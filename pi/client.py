@@ -249,6 +249,37 @@ def status_lines(st, pose=None):
         out.append("faults: none")
     for mid, o in sorted(st.get("opponents", {}).items()):
         out.append("opponent marker %s at (%.0f, %.0f) mm" % (mid, o[1], o[2]))
+    out += motion_lines(st)
+    return out
+
+
+def motion_lines(st):
+    """The status reply's motion and footprint check in words."""
+    out = []
+    mo = st.get("motion") or {}
+    a, last = mo.get("active"), mo.get("last")
+    if a:
+        text = "motion: %s %s %s, %.0f mm to go" % (a["kind"], a["id"], a["phase"],
+                                                   a.get("remaining_mm") or 0.0)  # fmt: skip
+        gw = a.get("giving_way")
+        if gw:
+            text += "; giving way to opponent %s at (%.0f, %.0f) mm%s" % (
+                gw["marker"], gw["x"], gw["y"],
+                " for %.1f s" % gw["waiting_s"] if "waiting_s" in gw else "")  # fmt: skip
+        out.append(text)
+    elif mo:
+        out.append("motion: none running; last: %s" % (outcome_line(last) if last else "none"))
+    cl = st.get("clearance")
+    if cl and cl.get("opponents"):
+        text = "opponents tracked: %s" % ", ".join(
+            "%s at (%.0f, %.0f) mm, %.0f mm/s" % (o["marker"], o["x"], o["y"], math.hypot(o["vx"], o["vy"]))
+            for o in cl["opponents"])  # fmt: skip
+        if cl.get("nearest_mm") is not None:
+            text += "; nearest %.0f mm from our footprint (clearance %.0f mm)" % (
+                cl["nearest_mm"], cl["clearance_mm"])  # fmt: skip
+        out.append(text)
+        if cl.get("warning"):
+            out.append("WARNING: " + cl["warning"])
     return out
 
 
@@ -374,8 +405,13 @@ def _cmd(bot, args, out):
         out("gripper %s: sent" % args.preset)
     elif c == "velocity":
         t_end = time.monotonic() + args.for_s
+        warned = None
         while True:  # renewed at 10 Hz: the supervisor lets a velocity lapse after cmd_timeout_s
-            bot.velocity(args.vx, args.vy, args.wz, frame=args.frame)
+            reply = bot.velocity(args.vx, args.vy, args.wz, frame=args.frame)
+            warn = (reply.get("clearance") or {}).get("warning")
+            if warn and warn != warned:  # not blocked (the operator's choice), but told
+                print("client: warning: %s; sent anyway" % warn, file=sys.stderr)
+            warned = warn
             if time.monotonic() >= t_end:
                 break
             time.sleep(0.1)

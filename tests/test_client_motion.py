@@ -83,6 +83,53 @@ def test_goto_path_and_cancel_from_the_command_line(live, capsys):
     assert "is not X,Y,THETA_DEG[,V_MAX]" in capsys.readouterr().err
 
 
+def test_an_opponent_holds_a_goto_and_is_told_to_velocity_and_status(live, capsys):
+    sup = live
+    port = sup.api.getsockname()[1]
+    udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stop = threading.Event()
+
+    def opponent():  # marker 7 stands 600 mm ahead of the robot (1200, 800), seen at 30 Hz
+        k = 0
+        while not stop.is_set():
+            _poses(sup, udp, 1, 5000 + k, x=1800.0, y=800.0, theta=0.0, marker=7)
+            k += 1
+            time.sleep(1 / 30)
+
+    threading.Thread(target=opponent, daemon=True).start()
+    try:
+        time.sleep(0.5)
+        # The robot's yaw is 0.8 rad: a goto to x 2100 runs into marker 7's disc (220 mm) + 100 mm.
+        c = client.Client("127.0.0.1", port)
+        mid = c.goto(2100.0, 800.0, 0.8)
+        assert _until(lambda: (sup.motion.active or {}).get("wait_since") is not None)
+        act = c.status()["motion"]["active"]
+        assert act["id"] == mid and act["phase"] == "waiting", act
+        assert act["giving_way"]["marker"] == 7 and abs(act["giving_way"]["x"] - 1800) < 5
+        code, text = _run(port, "status")
+        assert code == 0 and "giving way to opponent 7 at (1800, 800) mm for" in text, text
+        assert "opponents tracked: 7 at (1800, 800) mm, 0 mm/s; nearest" in text, text
+        c.cancel()
+        # A velocity toward it is sent, not blocked, and the footprint check is told.
+        reply = c.velocity(300.0, 0.0, 0.0, frame="table")
+        cl = reply["clearance"]
+        assert cl["nearest_marker"] == 7 and cl["way_marker"] == 7
+        assert cl["way_mm"] < cl["clearance_mm"] < cl["nearest_mm"], cl
+        assert "this velocity takes the footprint within" in cl["warning"], cl
+        assert sup.target == ("table", 300.0, 0.0, 0.0)
+        away = c.velocity(-300.0, 0.0, 0.0, frame="table")["clearance"]
+        assert "warning" not in away and away["way_mm"] >= away["nearest_mm"] - 1.0, away
+        c.stop()
+        capsys.readouterr()
+        code, _text = _run(port, "velocity", "300", "0", "0", "--frame", "table", "--for", "0.2")
+        assert code == 0 and "client: warning: this velocity takes" in capsys.readouterr().err
+        c.close()
+    finally:
+        stop.set()
+    # Stale: no pose of marker 7 for opponent_stale_s (1 s), it is forgotten.
+    assert _until(lambda: sup.clearance_report(sup.clock())["opponents"] == [], timeout=3.0)
+
+
 def test_waypoints_and_outcomes_in_words():
     assert client.waypoint("500,500,90") == {"x": 500.0, "y": 500.0, "theta": 1.5707963267948966}
     assert client.waypoint("1,2,0,300")["v_max"] == 300.0
