@@ -181,11 +181,6 @@ def run_one(sc, mode, out_dir, json_path=None, plot_path=None, progress=print, l
         )
         result["links"] = status.get("links")
         result["t_start"] = t_start
-        if sc["opponents"]:
-            from sim.opponents import Opponent
-
-            opps = [Opponent(sc, o) for o in sc["opponents"]]
-            result["opponents"] = opponent_clearance(sc, truth, opps)
         cam_log = [(c[0] - t_start, c[1], c[2], c[3], c[1], c[2], c[3], None) for c in cam_log]
     report.write(result, estimates, truth, cam_log, json_path, plot_path)
     return result
