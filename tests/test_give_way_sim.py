@@ -9,6 +9,8 @@ from sim import lockstep, scenario
 from sim.metrics import motion_metrics, opponent_clearance
 
 
+# One lockstep run (~17 s simulated; 6.5 min wall measured on 2 cores at a load average of 19): marked
+# slow (make test runs it, make test-fast does not).
 @pytest.fixture(scope="module")
 def give_way(tmp_path_factory):
     sc = scenario.load("motion_give_way")
@@ -18,6 +20,7 @@ def give_way(tmp_path_factory):
     return sc, truth, motion, opponent_clearance(sc, truth, camera.opponents.values())
 
 
+@pytest.mark.slow
 def test_opponents_crossing_a_goto_and_a_path_are_given_way_and_every_target_is_reached(give_way):
     sc, truth, motion, cl = give_way
     ms = motion_settings(lockstep.motion_config(sc))

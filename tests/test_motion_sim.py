@@ -13,7 +13,9 @@ from sim.__main__ import run_one
 from tests.test_supervisor import rig  # noqa: F401 - the pseudo-terminal supervisor fixture
 
 # The shipped motion scenarios without opponents (those that give way are judged in test_give_way_sim).
-MOTION = [n for n in scenario.names() if n.startswith("motion_") and not scenario.load(n)["opponents"]]
+MOTION = [
+    n for n in scenario.names() if n.startswith("motion_") and not scenario.load(n)["opponents"]
+]
 
 
 def _scenario(tmp_path, d):
