@@ -102,7 +102,7 @@ def test_end_to_end_pose_commands_and_rejections(rig):
     assert pose is not None and abs(pose["x_mm"] - 1200.0) < 3 and abs(pose["y_mm"] - 800.0) < 3
     assert abs(pose["theta_rad"] - 0.8) < 0.02
     api.velocity(250, -100, 0.5)
-    time.sleep(0.5)
+    time.sleep(0.3)  # within cmd_timeout_s (0.5 s): at 0.5 s the velocity may just have lapsed
     chassis.pump()
     cmds = chassis.of(schema.CHASSIS_CMD)
     assert cmds and cmds[-1] == (250, -100, 0.5)
