@@ -23,7 +23,7 @@ try:
     from pi.plots import summary_plot
     from pi.progress import Progress
     from sim import kidnap, report, scenario
-    from sim.metrics import event_metrics, safety_metrics
+    from sim.metrics import event_metrics, opponent_clearance, safety_metrics
 except ModuleNotFoundError as _e:
     sys.exit(
         "sim: this Python (%s) has no %s: the simulator needs the development set. Run `make setup`"
@@ -164,6 +164,7 @@ def run_one(sc, mode, out_dir, json_path=None, plot_path=None, progress=print, l
             result["opponents"] = {"mistaken_for_ours": camera.mistaken,
                                    "rmse_mm": {k: v["rmse_mm"] for k, v in opp.items()},
                                    "poses": {k: v["poses"] for k, v in opp.items()}}  # fmt: skip
+            result["opponents"].update(opponent_clearance(sc, truth, camera.opponents.values()))
         if sc["events"]:
             result["events"] = event_metrics(sc, estimates["ekf"], truth, camera.cam_log)
         if rec["safety"]["latches"] or sc["match"]:

@@ -85,10 +85,46 @@ def motion_metrics(records, truth):
             m["inner_waypoints"] = [[w["x"], w["y"], math.degrees(w["theta"])]
                                     for w in r["targets"][:-1]]  # fmt: skip
         m["reached"] = ev.get("state") == "arrived"
+        m["given_way_s"] = ev.get("given_way_s", 0.0)  # plan time held back for opponents
         if ev.get("final_err_mm") is not None:  # the supervisor's own view: estimate vs target
             m["est_final_err_mm"] = ev["final_err_mm"]
             m["est_final_yaw_err_deg"] = abs(math.degrees(ev["final_yaw_err_rad"]))
         out.append(m)
+    return out
+
+
+def footprint(sc):
+    """Our robot's footprint (length, width mm) in a scenario: its body, else the supervisor's
+    [motion] footprint setting."""
+    if sc["robot"]["body_mm"] is not None:
+        return float(sc["robot"]["body_mm"][0]), float(sc["robot"]["body_mm"][1])
+    from pi.settings import motion_settings
+
+    ms = motion_settings(sc["motion"])
+    return ms.footprint_length_mm, ms.footprint_width_mm
+
+
+def opponent_clearance(sc, truth, opponents):
+    """min_clearance_mm: the closest our footprint came to any opponent's (true poses, 0 = touching;
+    None without opponents); contacts: how many times they touched (each touch counted once, however
+    long it lasts); per_opponent: both per marker id. opponents: sim.opponents.Opponent."""
+    from pi.clearance import box_box
+
+    size = footprint(sc)
+    t = truth[:, 0]
+    out = {"min_clearance_mm": None, "contacts": 0, "per_opponent": {}}
+    for o in opponents:
+        i = np.clip(np.round(t / o.STEP).astype(int), 0, len(o.track) - 1)
+        r = o.track[i]
+        d = box_box(truth[:, 1], truth[:, 2], truth[:, 3], size, r[:, 1], r[:, 2], r[:, 3],
+                    o.body_mm[:2])  # fmt: skip
+        touch = d <= 0.0
+        n = int(touch[0]) + int(np.count_nonzero(touch[1:] & ~touch[:-1])) if len(d) else 0
+        low = float(d.min()) if len(d) else None
+        out["per_opponent"][str(o.marker_id)] = {"min_clearance_mm": low, "contacts": n}
+        out["contacts"] += n
+        if low is not None and (out["min_clearance_mm"] is None or low < out["min_clearance_mm"]):
+            out["min_clearance_mm"] = low
     return out
 
 

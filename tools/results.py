@@ -165,6 +165,8 @@ def _motion_row(rec):
     seen, blind = [], []
     for r in rec["results"]:
         for m in (r.get("motion") or {}).get("targets", []):
+            if r.get("opponents"):
+                continue  # giving way takes the time it takes: its own row
             (blind if r["scenario"] == "motion_blind" else seen).append(m)
     if not seen:
         return "-"
@@ -190,6 +192,22 @@ def _kidnap_row(rec):
     return "back within %.0f mm of the truth %s s after the carry (worst %.0f mm meanwhile)" % (
         RECOVERED_MM, " / ".join(_f(e["recovered_s"], "%.2f") for e in ev),
         max(e["max_err_mm"] for e in ev))  # fmt: skip
+
+
+def _give_way_row(rec):
+    """README's give-way figures: the scenarios whose opponents cross our way (sim.metrics)."""
+    rows = [r for r in rec["results"] if (r.get("opponents") or {}).get("min_clearance_mm")
+            is not None and r.get("motion")]  # fmt: skip
+    if not rows:
+        return "-"
+    parts = []
+    for r in rows:
+        o, tg = r["opponents"], r["motion"]["targets"]
+        arrived = [m for m in tg if m["outcome"] == "arrived"]
+        parts.append("%s: %d contacts, closest footprints %.0f mm, %d of %d targets reached (%s mm)"
+                     % (r["scenario"], o["contacts"], o["min_clearance_mm"], len(arrived), len(tg),
+                        " / ".join("%.1f" % m["final_err_mm"] for m in arrived) or "-"))  # fmt: skip
+    return "; ".join(parts)
 
 
 def _vision_row(bench):
@@ -224,6 +242,8 @@ def readme_measured(recs):
          % (e0, e1, t0, t1, v0, v1), "`make eval`"],
         ["robot carried by hand mid-match (kidnap)", _kidnap_row(ev), "`make eval`"],
         ["goto / path on the fused pose (lockstep)", _motion_row(ev), "`make eval`"],
+        ["goto and path giving way to opponents crossing their way (lockstep, true poses)",
+         _give_way_row(ev), "`make eval`"],
         ["marker detection", _vision_row(be["bench"]), "`python -m tools.bench --only vision`"],
     ]  # fmt: skip
     return _md(["what", "figure", "command"], rows) + (
