@@ -6,7 +6,9 @@ integer of more than MAX_DIGITS digits, is longer than MAX_LINE bytes, names an 
 carries a bad value is answered {"ok": false, "error": "..."}; any other exception inside an op is
 answered {"ok": false, "error": "internal error ..."} and logged. Nothing a client sends ends the
 loop. Commands for a board whose link is down, or that speaks another protocol version, answer an
-error and send nothing.
+error and send nothing. A lift or gripper command is answered with the board's verdict (accepted,
+clamped to what, refused and why) once it arrives, or an error after verdict_timeout_s; the
+client's next request is served after that answer.
 """
 
 import json
@@ -131,8 +133,8 @@ def _lift(sup, req, now, client):
     if abs(value) > LIFT_VALUE_MAX:
         raise ApiError("value must be within +-%g (mm or mm/s)" % LIFT_VALUE_MAX)
     sup.require(sup.lift)
-    sup.lift.link.send(schema.LIFT_CMD, (mode, value))
-    return {"ok": True}
+    seq = sup.lift.link.send(schema.LIFT_CMD, (mode, value))
+    return sup.await_verdict(schema.LIFT_CMD, seq, client, now)
 
 
 def _gripper(sup, req, now, client):
@@ -144,8 +146,8 @@ def _gripper(sup, req, now, client):
             raise ApiError("angles must be within +-%g deg" % SERVO_MAX_DEG)
         values = (schema.SERVO_ANGLES, left, right)
     sup.require(sup.lift)
-    sup.lift.link.send(schema.SERVO_CMD, values)
-    return {"ok": True}
+    seq = sup.lift.link.send(schema.SERVO_CMD, values)
+    return sup.await_verdict(schema.SERVO_CMD, seq, client, now)
 
 
 def _pose(sup, req, now, client):
@@ -194,6 +196,33 @@ def answer(sup, line, now, client=None):
     except Exception as e:  # noqa: BLE001 - a request must never end the loop
         print("supervisor: internal error on a request: %s: %s" % (type(e).__name__, e), flush=True)
         return {"ok": False, "error": "internal error: %s" % type(e).__name__}
+
+
+# Why the lift/IMU board refused or clamped a command (LIFT_REPLY.reason), in words.
+REFUSAL_WHY = {schema.F_NOT_HOMED: "the lift is not homed (send lift home first)",
+               schema.F_LIFT_LIMIT: "outside the lift's limits (lift_min_mm..lift_max_mm, "
+                                    "speed_max in the board's lift_config.json)",
+               schema.F_BAD_COMMAND: "outside the board's range",
+               schema.F_FINGERPRINT: "the board has not heard the Pi's heartbeat yet"}  # fmt: skip
+VERDICTS = {schema.V_ACCEPTED: "accepted", schema.V_CLAMPED: "clamped", schema.V_REFUSED: "refused"}
+
+
+def verdict_reply(msg_id, verdict, reason, a, b):
+    """The API reply for a LIFT_REPLY: ok with the values applied, or the refusal in words."""
+    what = "lift" if msg_id == schema.LIFT_CMD else "gripper"
+    word = VERDICTS.get(verdict, "unknown")
+    if verdict == schema.V_REFUSED:
+        return {"ok": False, "verdict": word, "reason": FAULT_NAMES.get(reason, "code %d" % reason),
+                "error": "the %s board refused: %s" % (what, REFUSAL_WHY.get(reason, "code %d"
+                                                                          % reason))}  # fmt: skip
+    out = {"ok": True, "verdict": word}
+    if msg_id == schema.SERVO_CMD:
+        out["applied_deg"] = [a, b]
+        if verdict == schema.V_CLAMPED:
+            out["note"] = "clamped to left %.1f, right %.1f deg (the servos' range)" % (a, b)
+    else:
+        out["applied"] = a
+    return out
 
 
 def names(msg_name, d):

@@ -9,8 +9,9 @@
     python -m pi.client velocity VX VY WZ [--for S] [--frame body|table]   mm/s, mm/s, rad/s
 
 Every command takes --host, --port (or --config FILE: the supervisor's TOML, for api_host/api_port)
-and --json (the raw reply). Exit 0: done; 1: the supervisor refused (the message says why);
-2: no supervisor to talk to.
+and --json (the raw reply). Exit 0: done; 1: the supervisor or the board refused, or the board gave
+no verdict in time (the message says why); 2: no supervisor to talk to; 3: done, but clamped to the
+board's range (lift and gripper commands are answered with the board's verdict).
 
 As a library:
 
@@ -299,6 +300,20 @@ class Watch:
         ]
 
 
+EXIT_CLAMPED = 3  # done, but not as asked: the board clamped the values to its range
+
+
+def _verdict(reply):
+    """The board's verdict on a lift or gripper command, in words."""
+    v = reply.get("verdict", "sent")
+    if v == "clamped":
+        return "CLAMPED: %s" % reply.get("note", "to the board's range")
+    if "applied_deg" in reply:
+        left, right = reply["applied_deg"]
+        return "%s (left %.1f, right %.1f deg)" % (v, left, right)
+    return v
+
+
 def _connect(args):
     host, port = args.host, args.port
     if args.config:
@@ -348,16 +363,19 @@ def _cmd(bot, args, out):
                 "lift %s needs a value (%s)"
                 % (args.mode, "mm" if args.mode == "height" else "mm/s")
             )
-        bot.lift(args.mode, args.value or 0.0)
-        out("lift %s%s: sent" % (args.mode, "" if args.value is None else " %g" % args.value))
+        reply = bot.lift(args.mode, args.value or 0.0)
+        out(json.dumps(reply) if args.json else "lift %s%s: %s" % (
+            args.mode, "" if args.value is None else " %g" % args.value, _verdict(reply)))  # fmt: skip
+        return EXIT_CLAMPED if reply.get("verdict") == "clamped" else 0
     elif c == "gripper":
         if args.preset == "angles":
             if args.left is None or args.right is None:
                 raise ApiError("gripper angles needs LEFT_DEG and RIGHT_DEG")
-            bot.gripper(left=args.left, right=args.right)
+            reply = bot.gripper(left=args.left, right=args.right)
         else:
-            bot.gripper(args.preset)
-        out("gripper %s: sent" % args.preset)
+            reply = bot.gripper(args.preset)
+        out(json.dumps(reply) if args.json else "gripper %s: %s" % (args.preset, _verdict(reply)))
+        return EXIT_CLAMPED if reply.get("verdict") == "clamped" else 0
     elif c == "velocity":
         t_end = time.monotonic() + args.for_s
         while True:  # renewed at 10 Hz: the supervisor lets a velocity lapse after cmd_timeout_s

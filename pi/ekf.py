@@ -92,6 +92,9 @@ class Filter:
     def pose(self):
         raise NotImplementedError
 
+    def imu_restart(self, t):
+        """The IMU's board restarted at about t (s): its yaw reference began again (no-op here)."""
+
 
 class Ekf(Filter):
     """The default filter. s: pi.settings.filter_settings()."""
@@ -146,6 +149,8 @@ class Ekf(Filter):
         self.delay_steps = 0  # delay steps declared (the doubt raised to delay_step_sigma)
         self._stamp = None  # newest camera stamp, arrival - age (s)
         self._gap = None  # running mean of the gap between camera stamps (s)
+        self._rearm = False  # the IMU restarted: the next sample's yaw anchors a new reference
+        self.imu_restarts = 0
 
     # ---- public inputs -----------------------------------------------------------------------
     def imu(self, t, ax, ay, yaw):
@@ -173,8 +178,38 @@ class Ekf(Filter):
                 self._buf.imu.popleft()
                 self._k_ekf += 1
 
+    def imu_restart(self, t):
+        """The IMU's board restarted at about t (s): the next sample's yaw reference (the BNO086's
+        game rotation vector starts again at 0) is re-anchored to the state, however long the gap."""
+        self._rearm = True
+        self.imu_restarts += 1
+
+    def _reanchor(self, t, yaw):
+        """A new IMU yaw reference: the shift that continues the state's own yaw (theta - psi,
+        carried to t at the yaw rate); psi then doubts what theta doubts, and is as correlated."""
+        self._yaw_raw = yaw
+        if not self.initialized or self.t is None:
+            self._yaw_shift = 0.0
+            return yaw
+        x, P = self.x, self.P
+        dt = max(0.0, t - self.t)
+        expected = wrap(x[S.TH] - x[S.PSI] + x[S.OM] * dt)
+        self._yaw_shift = wrap(yaw - expected)
+        # psi_new = theta - IMU yaw: its error is theta's (plus the yaw rate's over dt and the
+        # sensor's noise), and it covaries with the state as theta does.
+        th, om = S.TH, S.OM
+        P[S.PSI, :] = P[th, :] + dt * P[om, :]
+        P[:, S.PSI] = P[S.PSI, :]
+        P[S.PSI, S.PSI] = (P[th, th] + 2 * dt * P[th, om] + dt * dt * P[om, om]
+                           + self.s.imu_yaw_noise**2)  # fmt: skip
+        self.yaw_resets += 1
+        return expected
+
     def _continuous_yaw(self, t, yaw):
         """IMU yaw (rad) with the sensor's reference steps taken out, so psi stays valid."""
+        if self._rearm:
+            self._rearm = False
+            return self._reanchor(t, yaw)
         raw, self._yaw_raw = self._yaw_raw, yaw
         if raw is not None and t - self._last_imu_t <= self.s.imu_timeout:
             step = wrap(yaw - raw - self.x[S.OM] * (t - self._last_imu_t))

@@ -11,6 +11,7 @@ Format (the thesis' `time, event, d1, d2, d3`, with the columns we need):
     12.0311,CAMERA,600.5,601.2,0.0123,0.012,1.5,0.01   x, y (mm), theta (rad), age (s), sigmas
     12.0025,EKF,601.1,600.9,0.0121              estimate after the row above it: x, y, theta
     12.0311,DELAY,0.2312,0.0041                 camera delay learnt after the pose above (s, 1-sigma s)
+    14.5000,IMU_RESTART                         the IMU's board restarted (its yaw reference too)
 
 Logs written before the camera pose had one name call its rows GPS; they read the same.
 Floats are written with repr(), which reads back to the same double, so a replay of the inputs
@@ -25,9 +26,10 @@ import time
 
 HEADER = "# holonomic-loc event log v1"
 COLUMNS = "time,event,d1,d2,d3,d4,d5,d6"
-INPUT_WIDTH = {"IMU": 3, "CMD": 3, "CAMERA": 6, "GPS": 6, "EKF": 3, "DELAY": 2}
+INPUT_WIDTH = {"IMU": 3, "CMD": 3, "CAMERA": 6, "GPS": 6, "EKF": 3, "DELAY": 2, "IMU_RESTART": 0}
 # Log event -> input kind of pi.runner (GPS: the camera pose's name in old logs).
-KIND = {"IMU": "imu", "CMD": "cmd", "CAMERA": "camera", "GPS": "camera"}
+KIND = {"IMU": "imu", "CMD": "cmd", "CAMERA": "camera", "GPS": "camera",
+        "IMU_RESTART": "imu_restart"}  # fmt: skip
 
 
 class EventLog:
@@ -65,6 +67,10 @@ class EventLog:
 
     def delay(self, t, d, sigma):
         self._row(t, "DELAY", (d, sigma))
+
+    def imu_restart(self, t):
+        self._f.write(repr(float(t)) + ",IMU_RESTART\n")
+        self.rows += 1
 
     def ekf(self, t, x, y, theta):
         self._row(t, "EKF", (x, y, theta))

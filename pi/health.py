@@ -5,11 +5,15 @@ Conditions (a name -> the text of the warning):
     imu_silent      no IMU sample for imu_lost_s (the robot is held, poses are imu_stale)
     imu_rate_low    fewer than imu_warn_hz IMU samples in the last second
     camera_silent   no accepted pose of our marker for camera_warn_s
-    <port>_down     the serial port of a board is closed (missing, unplugged)
+    <port>_down     the serial port of a board is closed (missing, unplugged, held by another process)
+    <port>_silent   the port is open but the board has sent no valid frame for board_silent_s
+    <port>_restarted  the board rebooted less than RESTART_SHOW_S ago
     <port>_foreign  a board speaks another protocol version (its data is refused)
+    log_off         the event log could not be written (disk full, I/O error): not logging
 """
 
 CHECK_S = 0.05  # s between two checks of the conditions
+RESTART_SHOW_S = 10.0  # s a board restart stays a warning
 
 
 class Health:
@@ -33,7 +37,8 @@ class Health:
         c = {}
         imu_age = sup.imu_age(now)
         if imu_age is None and now - self.t0 > s.imu_lost_s or (imu_age or 0.0) > s.imu_lost_s:
-            c["imu_silent"] = "no IMU sample for %s" % _age(imu_age, now - self.t0)
+            c["imu_silent"] = "no IMU sample from the lift/IMU board for %s" % _age(
+                imu_age, now - self.t0)  # fmt: skip
         elif self.imu_hz is not None and self.imu_hz < s.imu_warn_hz:
             c["imu_rate_low"] = "IMU rate %.0f Hz, below %.0f Hz" % (self.imu_hz, s.imu_warn_hz)
         cam_age = sup.camera_age(now)
@@ -43,11 +48,22 @@ class Health:
             c["camera_silent"] = "no camera pose of marker %d for %s" % (
                 s.marker_id, _age(cam_age, now - self.t0))  # fmt: skip
         for port in sup.ports():
+            silent = port.silent(now)
             if not port.up:
-                c[port.name + "_down"] = "%s link down (%s)" % (port.name, port.path)
+                c[port.name + "_down"] = "%s link down (%s%s)" % (
+                    port.name, port.path, ": " + port.held_by if port.held_by else "")  # fmt: skip
+            elif silent is not None:
+                c[port.name + "_silent"] = "%s board silent for %.1f s (port %s open)" % (
+                    port.name, silent, port.path)  # fmt: skip
             elif port.link.peer_fault():
                 c[port.name + "_foreign"] = "%s board refused: %s" % (
                     port.name, port.link.mismatch_text())  # fmt: skip
+        for t, name, why in getattr(sup, "restart_log", ())[-1:]:
+            if now - t < RESTART_SHOW_S:
+                c[name + "_restarted"] = "%s board restarted %.1f s ago (%s)" % (name, now - t, why)
+        off = getattr(sup.log, "failed", None) if getattr(sup, "log", None) is not None else None
+        if off:
+            c["log_off"] = "NOT LOGGING: %s" % off
         return c
 
     def tick(self, sup, now):

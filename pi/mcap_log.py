@@ -9,6 +9,7 @@ go in the same file at live_hz, so a run opens in Foxglove as it was. Needs the 
     /input/imu      seq, t (s), ax, ay (m/s^2, IMU frame), yaw (rad, IMU)
     /input/cmd      seq, t (s), vx, vy (mm/s, body), wz (rad/s)
     /input/camera   seq, t (s, arrival), x, y (mm), theta (rad), age (s), sigma_xy (mm), sigma_theta (rad)
+    /input/imu_restart  seq, t (s): the IMU's board restarted (its yaw reference too)
     /estimate/ekf   seq, t (s), x, y (mm), theta (rad): the live filter's estimate after an IMU input
     /truth          t (s), x, y (mm), theta (rad): the simulator's ground truth of the robot centre
     metadata "holonomic-loc": format, model, settings (JSON of the filter settings in force)
@@ -29,6 +30,7 @@ INPUTS = {
         ("t", "x", "y", "theta", "age", "sigma_xy", "sigma_theta"),
         "camera",
     ),
+    "/input/imu_restart": ("holonomic.ImuRestart", ("t",), "imu_restart"),
 }
 ESTIMATE = ("/estimate/ekf", "holonomic.Estimate", ("t", "x", "y", "theta"))
 TRUTH = ("/truth", "holonomic.Truth", ("t", "x", "y", "theta"))
@@ -129,6 +131,10 @@ class McapLog:
         name, fields, _k = INPUTS[topic]
         self._input(topic, name, fields, (t, x, y, theta, age, sigma_xy, sigma_theta))
 
+    def imu_restart(self, t):
+        topic = "/input/imu_restart"
+        self._input(topic, INPUTS[topic][0], INPUTS[topic][1], (t,))
+
     def ekf(self, t, x, y, theta):
         self._input(ESTIMATE[0], ESTIMATE[1], ESTIMATE[2], (t, x, y, theta))
 
@@ -174,6 +180,9 @@ class Tee:
 
     def ekf(self, t, x, y, theta):
         self._each("ekf", t, x, y, theta)
+
+    def imu_restart(self, t):
+        self._each("imu_restart", t)
 
     def delay(self, t, d, sigma):
         """The learnt camera delay (s) and its 1-sigma (CSV only: the MCAP has it as a time series)."""

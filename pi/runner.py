@@ -2,7 +2,7 @@
 
 import numpy as np
 
-KINDS = ("imu", "cmd", "camera")  # the input kinds, named once for every layer
+KINDS = ("imu", "cmd", "camera", "imu_restart")  # the input kinds, named once for every layer
 
 
 class UnknownKind(ValueError):
@@ -13,7 +13,8 @@ def feed(filt, kind, row, log=None):
     """Give one input to filt (and the log); returns the pose after an IMU row, else None.
 
     kind 'imu': row (t, ax, ay, yaw); 'cmd': (t, vx, vy, wz); 'camera': (t_arrival, x, y, theta,
-    age, sigma_xy, sigma_theta, ...). The supervisor and every replay go through here, so a log
+    age, sigma_xy, sigma_theta, ...); 'imu_restart': (t,), the IMU's board restarted. The
+    supervisor and every replay go through here, so a log
     replays exactly: one EKF row after each IMU row once the filter is initialised. Any other kind
     raises UnknownKind before the filter or the log sees it.
     """
@@ -36,6 +37,10 @@ def feed(filt, kind, row, log=None):
             log.camera(row[0], row[1], row[2], row[3], row[4], row[5], row[6])
             if hasattr(filt, "delay"):  # the camera delay learnt online (issue 14)
                 log.delay(row[0], *filt.delay())
+    elif kind == "imu_restart":
+        filt.imu_restart(row[0])
+        if log is not None:
+            log.imu_restart(row[0])
     else:
         raise UnknownKind("unknown input kind %r (one of %s)" % (kind, ", ".join(KINDS)))
     return None

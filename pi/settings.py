@@ -7,6 +7,7 @@ section whatever the model.
 """
 
 import difflib
+import os
 import tomllib
 
 from portable.settings import Settings, SettingsError
@@ -108,10 +109,15 @@ SUPERVISOR = (
     ("model", "ekf", None, None, "", "estimator: a name in pi.models.MODELS (ekf, ukf, pf, ekf_thesis, ...)"),
     ("log_dir", "logs", None, None, "", "event logs are written here, one file per start"),
     ("log_flush_s", 1.0, 0.05, 60.0, "s", "fsync the log at least this often"),
+    ("log_keep_mb", 2000.0, 1.0, 1e6, "MB", "older runs in log_dir are deleted beyond this total"),
+    ("log_keep_days", 30.0, 0.01, 3650.0, "days", "runs older than this are deleted from log_dir"),
+    ("log_min_free_mb", 50.0, 0.0, 1e6, "MB", "below this free space in log_dir the run stops logging"),
     ("cmd_hz", 50.0, 5.0, 500.0, "Hz", "chassis command rate"),
     ("cmd_timeout_s", 0.5, 0.05, 10.0, "s", "a robot program's velocity lapses after this"),
     ("heartbeat_hz", 5.0, 1.0, 50.0, "Hz", "heartbeats to the boards"),
     ("reopen_s", 1.0, 0.1, 60.0, "s", "retry period for a missing serial port"),
+    ("board_silent_s", 0.25, 0.05, 5.0, "s", "a board not heard this long is down, its port open or not"),
+    ("verdict_timeout_s", 0.3, 0.05, 5.0, "s", "a lift or gripper command unanswered this long fails"),
     ("stop_on_imu_loss", 1, 0, 1, "0/1", "1: hold the robot still while the IMU stream is gone"),
     ("accel_lin", 1500.0, 10.0, 20000.0, "mm/s^2", "the chassis' ramp (mirror of its setting)"),
     ("accel_ang", 8.0, 0.1, 100.0, "rad/s^2", "the chassis' angular ramp"),
@@ -215,6 +221,11 @@ def supervisor_settings(overrides=None):
         raise SettingsError("[supervisor] setting model must be one of %s" % ", ".join(MODELS))
     if s.log_format not in ("csv", "mcap", "both"):
         raise SettingsError("[supervisor] setting log_format must be csv, mcap or both")
+    if os.path.realpath(s.chassis_port) == os.path.realpath(s.lift_port):
+        raise SettingsError(
+            "[supervisor] chassis_port and lift_port are the same device (%s): each board needs its "
+            "own serial port" % s.chassis_port
+        )
     return s
 
 

@@ -15,6 +15,7 @@ Health (pi/health.py): a warning line the moment an input degrades, a summary ev
 """
 
 import argparse
+import errno
 import hmac
 import json
 import math
@@ -25,7 +26,7 @@ import socket
 import sys
 import time
 
-from pi import api, live, models, motion, motion_api
+from pi import api, live, logstore, models, motion, motion_api
 from pi.api import ApiError
 from pi.ekf import yaw_from_quaternion
 from pi.health import Health
@@ -38,6 +39,9 @@ from protocol.codec import as_dict
 
 __all__ = ["ApiError", "Supervisor", "main"]
 
+# The status messages each board sends (dropped when it restarts, aged out when it falls silent).
+BOARD_STATUS = {"chassis": ("chassis_status",), "lift_imu": ("lift_status", "imu_status")}
+
 UDP_PER_TURN = 256  # datagrams read per loop turn
 REQUESTS_PER_TURN = 8  # requests handled per client per loop turn
 CLIENT_BUFFER = 1 << 17  # bytes buffered per client before its socket is left unread
@@ -49,11 +53,35 @@ _IMU_T = schema.field_index(schema.IMU_SAMPLE, "t_us")
 _IMU_AX = schema.field_index(schema.IMU_SAMPLE, "ax")
 _IMU_AY = schema.field_index(schema.IMU_SAMPLE, "ay")
 _IMU_Q = schema.field_index(schema.IMU_SAMPLE, "qi")  # qi, qj, qk, qr follow in this order
+_HB_UPTIME = schema.field_index(schema.HEARTBEAT, "uptime_ms")
+_R_MSG = schema.field_index(schema.LIFT_REPLY, "msg_id")
 _F_CODE = schema.field_index(schema.FAULT, "code")
 _F_NODE = schema.field_index(schema.FAULT, "node")
 _F_DETAIL = schema.field_index(schema.FAULT, "detail")
 _CAM = {name: schema.field_index(schema.CAMERA_POSE, name) for name in
         ("marker_id", "x", "y", "theta", "age_ms", "sigma_xy", "sigma_theta")}  # fmt: skip
+
+
+# Start-up errors that clear by themselves (the service is restarted): an address not up yet
+# (Wi-Fi at boot), a port still held by the instance before, a full or failing disk.
+TRY_AGAIN_ERRNO = {errno.EADDRNOTAVAIL, errno.EADDRINUSE, errno.ENETDOWN, errno.ENETUNREACH,
+                   errno.ENODEV, errno.EAGAIN, errno.ENOSPC, errno.EIO, errno.EBUSY}  # fmt: skip
+TRY_AGAIN_WHY = {
+    errno.EADDRNOTAVAIL: " (the address is not up yet: its network comes later)",
+    errno.EADDRINUSE: " (another process holds it: an earlier supervisor still running?)",
+}
+EXIT_CONFIG = (
+    2  # fix the configuration (the systemd unit does not restart: RestartPreventExitStatus)
+)
+EXIT_RETRY = 75  # EX_TEMPFAIL: try again (the unit restarts the service after RestartSec)
+
+
+class StartError(Exception):
+    """A start-up failure: config True means fix the configuration, False means try again later."""
+
+    def __init__(self, text, config):
+        super().__init__(text)
+        self.config = config
 
 
 class _Client:
@@ -63,6 +91,7 @@ class _Client:
         self.sub_period = None
         self.sub_next = 0.0
         self.last_rx = now
+        self.waiting = False  # a lift/gripper verdict is due: its next request waits for it
 
 
 def read_key(path):
@@ -101,28 +130,42 @@ class Supervisor:
         self.lift = ports.get("lift_imu") or BoardPort(
             "lift_imu", s.lift_port, s.baud, reopen_s=s.reopen_s
         )
+        for port in (self.chassis, self.lift):
+            port.silent_s = s.board_silent_s
         self.clockmap = ClockMap()
-        os.makedirs(s.log_dir, exist_ok=True)
+        try:
+            os.makedirs(s.log_dir, exist_ok=True)
+        except OSError as e:
+            raise StartError("log_dir %s: %s" % (s.log_dir, e.strerror or e), config=True) from None
         stamp = time.strftime("%Y%m%d-%H%M%S")
         self.log_path = os.path.join(s.log_dir, "run-%s-%d.csv" % (stamp, os.getpid()))
         if os.path.exists(self.log_path):
             self.log_path = self.log_path[:-4] + "-%d.csv" % time.time_ns()
+        self.pruned = logstore.prune(s.log_dir, s.log_keep_mb * 1e6, s.log_keep_days * 86400.0)
+        self._next_prune = clock() + logstore.PRUNE_S
         # i18: the CSV and/or MCAP log and the Foxglove live view, from settings (pi/live.py)
-        self.log, self.live = live.open_outputs(self, models.settings_dict(fs))
+        self.mcap_path = self.recorder = None
+        try:
+            log, self.live = live.open_outputs(self, models.settings_dict(fs))
+            failed = None
+        except OSError as e:  # a full or read-only disk: run, not logging (the live view off too)
+            if getattr(e, "filename", None) is None:
+                raise
+            log, self.live = None, None
+            failed = "cannot open the log in %s: %s" % (s.log_dir, e.strerror or e)
+            print("supervisor: WARNING NOT LOGGING: %s" % failed, flush=True)
+        self.log = logstore.GuardedLog(log, s.log_dir, s.log_min_free_mb * 1e6, failed,
+                                       self._log_failed, clock)  # fmt: skip
         self.sel = selectors.DefaultSelector()
         self.udp = self.api = None
         if sockets:
-            self.udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            self.udp.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF)
-            self.udp.bind((s.udp_bind, s.udp_port))
-            self.udp.setblocking(False)
-            self.sel.register(self.udp, selectors.EVENT_READ, "udp")
-            self.api = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-            self.api.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            self.api.bind((s.api_host, s.api_port))
-            self.api.listen(64)
-            self.api.setblocking(False)
-            self.sel.register(self.api, selectors.EVENT_READ, "accept")
+            try:
+                self._bind(s)
+            except BaseException:
+                self.log.close()
+                if self.live is not None:
+                    self.live.close()
+                raise
         self.clients = []
         self.target = ("body", 0.0, 0.0, 0.0)
         self.target_t = -1e9
@@ -133,10 +176,15 @@ class Supervisor:
         self.last_cam = None  # arrival (s) of the newest accepted pose of our marker
         self.opponents = {}  # marker id -> (t, x, y, theta)
         self.status = {}  # latest status message per board, as dicts
+        self.status_t = {}  # message name -> arrival (s) of that status
+        self.restart_log = []  # (t, board name, why) of the board restarts seen
         self.faults = []  # (t, node, code, detail)
         self.counters = {"imu": 0, "poses": 0, "other_markers": 0, "api_errors": 0,
                          "api_internal": 0, "foreign_imu": 0, "unverified_imu": 0, "faults": 0,
-                         "clients_evicted": 0, "clients_idle": 0}  # fmt: skip
+                         "clients_evicted": 0, "clients_idle": 0,
+                         "board_restarts": 0, "verdicts": 0, "refused_by_board": 0,
+                         "verdict_timeouts": 0}  # fmt: skip
+        self.pending = {}  # (msg_id, seq) of a lift/gripper command -> (client, deadline s)
         self._next_cmd = 0.0
         self._next_beat = 0.0
         self._running = True
@@ -147,6 +195,55 @@ class Supervisor:
         self.motion = motion.Controller(self.ms, s.accel_lin, s.accel_ang)
         self.motion_owner = None  # the client that started the running motion (gets its events)
         self.seen = {}  # board name -> time (s) of its last message
+
+    def _bind(self, s):
+        """The camera UDP socket and the API's TCP socket; StartError naming the one that failed."""
+        for what, kind, host, port in (("camera UDP socket (udp_bind, udp_port)", socket.SOCK_DGRAM,
+                                        s.udp_bind, s.udp_port),
+                                       ("API socket (api_host, api_port)", socket.SOCK_STREAM,
+                                        s.api_host, s.api_port)):  # fmt: skip
+            sock = socket.socket(socket.AF_INET, kind)
+            try:
+                if kind == socket.SOCK_DGRAM:
+                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF)
+                else:
+                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                sock.bind((host, port))
+                if kind == socket.SOCK_STREAM:
+                    sock.listen(64)
+            except (OSError, OverflowError) as e:
+                sock.close()
+                for other in (self.udp, self.api):
+                    if other is not None:
+                        other.close()
+                code = getattr(e, "errno", None)
+                text = "%s %s:%d: %s" % (what, host, port, getattr(e, "strerror", None) or e)
+                if code in TRY_AGAIN_ERRNO:
+                    raise StartError(text + TRY_AGAIN_WHY.get(code, ""), config=False) from None
+                raise StartError(text, config=True) from None
+            sock.setblocking(False)
+            if kind == socket.SOCK_DGRAM:
+                self.udp = sock
+                self.sel.register(sock, selectors.EVENT_READ, "udp")
+            else:
+                self.api = sock
+                self.sel.register(sock, selectors.EVENT_READ, "accept")
+
+    def _log_failed(self, why):
+        """Logging stopped: the live view's MCAP frames stop too (its viewers stay served)."""
+        self.recorder = None
+        if self.live is not None:
+            self.live.sinks = [k for k in self.live.sinks if not isinstance(k, live.McapSink)]
+            self.live.event(self.clock(), "error", "NOT LOGGING: %s" % why)
+
+    def storage(self):
+        """The log's state for status: path, logging or why not, free space, what was pruned."""
+        free = logstore.free_bytes(self.s.log_dir)
+        return {"path": self.log_path, "logging": self.log.failed is None,
+                "not_logging_why": self.log.failed, "write_errors": self.log.errors,
+                "free_mb": None if free is None else free / 1e6, "log_dir": self.s.log_dir,
+                "keep_mb": self.s.log_keep_mb, "keep_days": self.s.log_keep_days,
+                "pruned": len(self.pruned)}  # fmt: skip
 
     # ---- the loop --------------------------------------------------------------------------
     def close(self):
@@ -202,7 +299,7 @@ class Supervisor:
         for port in self.ports():
             port.ensure_open(now)
         self._ports()
-        backlog = any(b"\n" in c.buf for c in self.clients)
+        backlog = any(b"\n" in c.buf and not c.waiting for c in self.clients)
         events = self.sel.select(0 if backlog else timeout)
         ready = {key.data for key, _mask in events if not isinstance(key.data, _Client)}
         for port in self.ports():
@@ -238,7 +335,13 @@ class Supervisor:
                     self.counters["foreign_imu" if foreign else "unverified_imu"] += 1
                 continue
             self.seen[port.name] = now  # motion (issue 16): link liveness
-            if msg_id == schema.IMU_SAMPLE:
+            if msg_id == schema.HEARTBEAT:
+                if port.heartbeat_uptime(v[_HB_UPTIME]):
+                    self._restarted(port, now, "its uptime went back")
+            elif msg_id == schema.IMU_SAMPLE:
+                if self.clockmap.went_back(v[_IMU_T]):
+                    self.lift.restarts += 1
+                    self._restarted(self.lift, now, "its IMU clock went back")
                 self._imu(v, now)
             elif msg_id == schema.FAULT:
                 code, node, detail = v[_F_CODE], v[_F_NODE], v[_F_DETAIL]
@@ -248,10 +351,67 @@ class Supervisor:
                 print("supervisor: fault %d (%s) from node %d (%s), detail %d" % (
                     code, api.FAULT_NAMES.get(code, "?"), node, api.NODE_NAMES.get(node, "?"),
                     detail), flush=True)  # fmt: skip
+            elif msg_id == schema.LIFT_REPLY:
+                self._verdict(v, now)
             elif msg_id in (schema.CHASSIS_STATUS, schema.LIFT_STATUS, schema.IMU_STATUS):
                 self.status[schema.BY_ID[msg_id][0]] = as_dict(msg_id, v)
+                self.status_t[schema.BY_ID[msg_id][0]] = now
         if port.link.mismatches and not port.link.peer_ok:
             self.status[port.name + "_protocol"] = port.link.mismatch_text()
+
+    def _restarted(self, port, now, why):
+        """A board rebooted (brown-out, watchdog, reset button): start its clock map over, re-arm
+        the filter's IMU input, drop the status it sent before; logged, counted and warned of."""
+        self.restart_log.append((now, port.name, why))
+        del self.restart_log[:-20]
+        self.counters["board_restarts"] += 1
+        for name in BOARD_STATUS[port.name]:
+            self.status.pop(name, None)
+            self.status_t.pop(name, None)
+        text = "%s board restarted (%s)" % (port.name, why)
+        if port is self.lift:
+            self.clockmap.restart()
+            feed(self.filter, "imu_restart", (now,), self.log)
+            text += ": IMU clock map started over, the filter's IMU input re-armed"
+        print("supervisor: WARNING %s" % text, flush=True)
+        if self.live is not None:
+            self.live.event(now, "warning", text)
+
+    def await_verdict(self, msg_id, seq, client, now):
+        """The reply to a lift or gripper command sent as frame seq: deferred until the board's
+        verdict (or verdict_timeout_s) for a socket client; in-process callers get 'sent'."""
+        if client is None:
+            return {"ok": True, "verdict": "sent"}
+        self.pending[(msg_id, seq)] = (client, now + self.s.verdict_timeout_s)
+        client.waiting = True
+        return None
+
+    def _verdict(self, v, now):
+        msg_id, seq, verdict, reason, a, b = v[_R_MSG : _R_MSG + 6]
+        self.counters["verdicts"] += 1
+        if verdict == schema.V_REFUSED:
+            self.counters["refused_by_board"] += 1
+            print("supervisor: lift/IMU board refused %s: %s" % (
+                schema.BY_ID.get(msg_id, ("?",))[0], api.REFUSAL_WHY.get(reason, "code %d" % reason)),
+                flush=True)  # fmt: skip
+        entry = self.pending.pop((msg_id, seq), None)
+        if entry is None:
+            return
+        client = entry[0]
+        client.waiting = False
+        self._send(client, api.verdict_reply(msg_id, verdict, reason, a, b))
+
+    def _verdicts_due(self, now):
+        """Commands the board has not answered within verdict_timeout_s fail."""
+        for key, (client, deadline) in list(self.pending.items()):
+            if now >= deadline:
+                del self.pending[key]
+                client.waiting = False
+                self.counters["verdict_timeouts"] += 1
+                what = "lift" if key[0] == schema.LIFT_CMD else "gripper"
+                self._send(client, {"ok": False, "verdict": "none", "error": "no verdict from the "
+                                    "lift/IMU board within %g s: the %s command may or may not "
+                                    "have been done" % (self.s.verdict_timeout_s, what)})  # fmt: skip
 
     def _imu(self, v, now):
         t = self.clockmap.to_local(v[_IMU_T], now)
@@ -316,7 +476,13 @@ class Supervisor:
     def usable(self, port):
         """None if commands can go to port's board, else why not (words)."""
         if not port.up:
+            if port.held_by:
+                return "%s port %s is %s: nothing sent" % (port.name, port.path, port.held_by)
             return "%s link is down (%s): nothing sent" % (port.name, port.path)
+        silent = port.silent(self.clock())
+        if silent is not None:
+            return "%s board silent for %.2f s (port %s open): nothing sent" % (
+                port.name, silent, port.path)  # fmt: skip
         if port.link.peer_fault():
             return "%s board refused: %s; nothing sent" % (port.name, port.link.mismatch_text())
         return None
@@ -342,7 +508,9 @@ class Supervisor:
                 vx, vy, wz = self._motion_step(now, dt)
             if s.stop_on_imu_loss and self._imu_lost(now) and models.get(s.model).uses_imu:
                 vx = vy = wz = 0.0
-            if self.usable(self.chassis) is None:
+            if self.chassis.silent(now) is not None:
+                vx = vy = wz = 0.0  # a board we cannot hear is only told to stop
+            if self.chassis.up and not self.chassis.link.peer_fault():
                 self.chassis.link.send(schema.CHASSIS_CMD, (vx, vy, wz))
             # The chassis scales what it is sent so no wheel exceeds wheel_max, ramps it, and its
             # wheels follow with a lag: mirror all three for the filter's commanded-twist prior. The
@@ -368,11 +536,19 @@ class Supervisor:
                 feed(self.filter, "cmd", (now,) + tuple(now_twist), self.log)
             self._motion_events()  # motion (issue 16)
         if self.live is not None:  # the live view / MCAP scene, rate-limited inside
-            self.live.update(now)
+            self.log.guard(self.live.update, now)
+        self.log.check(now)
+        if now >= self._next_prune:
+            self._next_prune = now + logstore.PRUNE_S
+            self.pruned += logstore.prune(self.s.log_dir, self.s.log_keep_mb * 1e6,
+                                          self.s.log_keep_days * 86400.0,
+                                          keep=(self.log_path, self.mcap_path))  # fmt: skip
         for c in list(self.clients):
             if c.sub_period is not None and now >= c.sub_next:
                 c.sub_next = now + c.sub_period
                 self._send(c, self.pose_reply(now))
+        if self.pending:
+            self._verdicts_due(now)
         self.health.tick(self, now)
 
     def _body_target(self, now):
@@ -449,8 +625,11 @@ class Supervisor:
             self._drop(c)  # a client that never sends a newline
 
     def _client_serve(self, c, now):
-        """Answer at most REQUESTS_PER_TURN complete lines of c's buffer."""
+        """Answer at most REQUESTS_PER_TURN complete lines of c's buffer (none while a verdict is
+        due: replies keep the order of the requests)."""
         for _ in range(REQUESTS_PER_TURN):
+            if c.waiting:
+                return
             i = c.buf.find(b"\n")
             if i < 0:
                 return
@@ -458,6 +637,8 @@ class Supervisor:
             if not line.strip():
                 continue
             reply = api.answer(self, line, now, c)
+            if reply is None:  # deferred: the board's verdict answers it (await_verdict)
+                return
             if not reply.get("ok"):
                 self.counters["api_errors"] += 1
                 if reply["error"].startswith("internal error"):
@@ -530,6 +711,7 @@ class Supervisor:
             "opponents": {str(k): v for k, v in self.opponents.items()},
             "motion": self.motion.status(now, self._pose3()),
             "log": self.log_path,
+            "storage": self.storage(),
             "health": {"ok": not h.active, "warnings": dict(h.active), "imu_hz": h.imu_hz,
                        "imu_age_s": self.imu_age(now), "imu_stale": self._imu_lost(now),
                        "camera_age_s": self.camera_age(now)},
@@ -600,23 +782,51 @@ class Supervisor:
                       " (%s)" % ev["why"] if "why" in ev else ""), flush=True)  # fmt: skip
 
 
+def _duration(text):
+    """--duration: a finite number of seconds > 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError("%r is not a number of seconds" % text) from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError("must be a finite number of seconds > 0, not %s" % text)
+    return v
+
+
 def main(argv=None):
+    """Exit 0: stopped (SIGTERM, --duration); 2 (EXIT_CONFIG): fix the configuration; 75
+    (EXIT_RETRY): a condition that may clear (an address not up yet, a port held, a full disk)."""
     ap = argparse.ArgumentParser(
         prog="python -m pi.supervisor",
-        description=__doc__,
+        description=__doc__ + "\nExit status: 0 stopped, %d configuration error (fix it, do not "
+        "retry), %d temporary failure (try again)." % (EXIT_CONFIG, EXIT_RETRY),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     ap.add_argument("--config", required=True, help="TOML file ([supervisor], [filter], [thesis])")
-    ap.add_argument("--duration", type=float, help="stop after this many seconds (tests, demos)")
+    ap.add_argument(
+        "--duration", type=_duration, help="stop after this many seconds (tests, demos)"
+    )
     args = ap.parse_args(argv)
     try:
         sup = Supervisor(load_toml(args.config))
     except SettingsError as e:
         print("supervisor: configuration error: %s" % e, file=sys.stderr)
-        return 2
+        return EXIT_CONFIG
+    except StartError as e:
+        print("supervisor: cannot start: %s%s" % (e, "" if e.config else "; will try again"),
+              file=sys.stderr)  # fmt: skip
+        return EXIT_CONFIG if e.config else EXIT_RETRY
     except OSError as e:
-        print("supervisor: cannot start: %s" % e, file=sys.stderr)
-        return 2
+        what = " %s:" % e.filename if getattr(e, "filename", None) else ""
+        print("supervisor: cannot start:%s %s" % (what, e.strerror or e), file=sys.stderr)
+        return EXIT_RETRY if e.errno in TRY_AGAIN_ERRNO else EXIT_CONFIG
+    held = [p for p in sup.ports() if not p.ensure_open(sup.clock()) and p.held_by]
+    if held:
+        for p in held:
+            print("supervisor: cannot start: %s port %s is %s (one supervisor per robot)"
+                  % (p.name, p.path, p.held_by), file=sys.stderr)  # fmt: skip
+        sup.close()
+        return EXIT_RETRY
     signal.signal(signal.SIGTERM, sup.stop)
     signal.signal(signal.SIGINT, sup.stop)
     print("supervisor: running; API on %s:%d, camera on UDP %s:%d (%s), log %s, %s" % (

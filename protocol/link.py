@@ -31,11 +31,14 @@ class Link:
         self.sent = 0
 
     def send(self, msg_id, values):
-        """Encode and write one frame; raises protocol.codec.CodecError for a bad value."""
-        n = encode_into(self._tx, msg_id, self._seq, values)
-        self._seq = (self._seq + 1) & 0xFF
+        """Encode and write one frame; returns its sequence number (0-255); raises
+        protocol.codec.CodecError for a bad value."""
+        seq = self._seq
+        n = encode_into(self._tx, msg_id, seq, values)
+        self._seq = (seq + 1) & 0xFF
         self._write(bytes(self._tx[:n]))
         self.sent += 1
+        return seq
 
     def heartbeat(self, uptime_ms, state):
         """Send our heartbeat (fingerprint, node, uptime in ms, node state)."""

@@ -28,6 +28,7 @@ SERVO_CMD = 0x21
 LIFT_STATUS = 0x22
 LIFT_TEST = 0x23
 LIFT_COUNTS = 0x24
+LIFT_REPLY = 0x25
 IMU_SAMPLE = 0x30
 IMU_STATUS = 0x31
 IMU_INFO = 0x32
@@ -48,6 +49,12 @@ LIFT_HOME = 3
 SERVO_ANGLES = 0
 SERVO_OPEN = 1
 SERVO_CLOSE = 2
+
+# LIFT_REPLY.verdict: what the lift/IMU board did with a lift_cmd or servo_cmd
+V_ACCEPTED = 0
+V_CLAMPED = 1  # done, with the values clamped to the board's range (LIFT_REPLY.a, .b)
+V_REFUSED = 2  # nothing done; LIFT_REPLY.reason says why (an F_* code)
+NO_REASON = 255  # LIFT_REPLY.reason when accepted
 
 # CHASSIS_STATUS.state
 CHASSIS_IDLE = 0
@@ -143,6 +150,14 @@ MESSAGES = (
         ("right", "i", 1, "encoder counts, right, after enc_invert"),
         ("duty", "h", 1000, "duty driven now, + = up"),
     ), "Raw lift encoder counts, at the status rate during a lift_test and 1 s after."),
+    (LIFT_REPLY, "lift_reply", (
+        ("msg_id", "B", 1, "the command answered: LIFT_CMD or SERVO_CMD"),
+        ("seq", "B", 1, "that command's frame sequence number"),
+        ("verdict", "B", 1, "V_*"),
+        ("reason", "B", 1, "F_* code of a refusal or a clamp, NO_REASON if accepted"),
+        ("a", "h", 10, "applied: mm (height), mm/s (speed) or left deg"),
+        ("b", "h", 10, "applied: right deg (servo_cmd), else 0"),
+    ), "The lift/IMU board's verdict on each lift_cmd and servo_cmd, sent at once."),
     (IMU_SAMPLE, "imu_sample", (
         ("t_us", "I", 1, "us, sensor clock, wraps at 2^32"),
         ("ax", "h", 256, "m/s^2, linear acceleration, IMU frame (Q8)"),

@@ -1,19 +1,21 @@
 """Timed scenario events, put on the simulated clock (host): the mast is bumped, the robot is lifted
-and put down elsewhere, the light changes, the BNO086 resets itself."""
+and put down elsewhere, the light changes, the BNO086 resets itself, the lift/IMU board reboots."""
 
 import math
 
 
-def schedule(sc, clock, world, emu, camera, on_event=None):
+def schedule(sc, clock, world, emu, camera, on_event=None, robot=None):
     """Schedule every event of sc on clock (sim.hw.simclock): world (sim.world.World), emu (the
-    BNO086 emulator), camera (sim.camera.CameraRig). on_event(e, t_s) is called as each one fires."""
+    BNO086 emulator), camera (sim.camera.CameraRig), robot (sim.rig.Robot: its boards reboot).
+    on_event(e, t_s) is called as each one fires."""
     for e in sc["events"]:
         clock.at(
-            int(round(e["t"] * 1e6)), lambda e=e: _fire(e, clock, world, emu, camera, on_event)
+            int(round(e["t"] * 1e6)),
+            lambda e=e: _fire(e, clock, world, emu, camera, on_event, robot),
         )
 
 
-def _fire(e, clock, world, emu, camera, on_event):
+def _fire(e, clock, world, emu, camera, on_event, robot=None):
     kind, a = e["kind"], e[e["kind"]]
     if kind == "camera_bump":
         camera.bump(a["dx_mm"], a["dy_mm"], a["dz_mm"], a["yaw_deg"], a["pitch_deg"])
@@ -24,5 +26,9 @@ def _fire(e, clock, world, emu, camera, on_event):
     elif kind == "imu_reset":
         emu.inject_reset()  # features lost: the firmware's driver must enable its reports again
         world.reset_imu_yaw()
+    elif kind == "lift_reboot":
+        if robot is None:
+            raise ValueError("a lift_reboot event needs the simulated robot (lockstep mode)")
+        robot.reboot_lift(a["down_ms"])
     if on_event is not None:
         on_event(e, clock.now_us / 1e6)

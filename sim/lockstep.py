@@ -24,7 +24,9 @@ class UartSerial:
     the line is broken (reads, writes and opens fail like a pulled USB adapter)."""
 
     def __init__(self, uart, down=None):
-        self.uart = uart
+        self._uart = (
+            uart if callable(uart) else (lambda: uart)
+        )  # a board that reboots: its new UART
         self.down = down or (lambda: False)
         if self.down():
             raise OSError("simulated link down")
@@ -32,12 +34,12 @@ class UartSerial:
     def read(self, n=4096):
         if self.down():
             raise OSError("simulated link down")
-        return self.uart.sim_take()
+        return self._uart().sim_take()
 
     def write(self, data):
         if self.down():
             raise OSError("simulated link down")
-        self.uart.sim_feed(data)
+        self._uart().sim_feed(data)
         return len(data)
 
     def fileno(self):
@@ -88,14 +90,14 @@ def run(sc, out_dir, progress=print):
             "chassis", "sim", 0, opener=lambda *a, **k: UartSerial(robot.chassis.uart, chassis_down)
         ),
         "lift_imu": BoardPort(
-            "lift_imu", "sim", 0, opener=lambda *a, **k: UartSerial(robot.lift.uart)
+            "lift_imu", "sim", 0, opener=lambda *a, **k: UartSerial(lambda: robot.lift.uart)
         ),
     }
     os.makedirs(out_dir, exist_ok=True)
     cfg = supervisor_config(sc, os.path.join(out_dir, "logs"))
     sup = Supervisor(cfg, clock=now, ports=ports, sockets=False)
     camera = CameraRig(sc, robot.rng, opponents=[Opponent(sc, o) for o in sc["opponents"]])
-    events.schedule(sc, clock, world, emu, camera)
+    events.schedule(sc, clock, world, emu, camera, robot=robot)
     robot.start()
     robot.every(1000, lambda dt: sup.pump(now()))
 

@@ -34,6 +34,23 @@ class Robot:
         machine.sim_i2c_devices[self.ls.i2c_id] = {self.ls.imu_addr: self.emu}
         self.lift_rig = LiftRig(self.ls)
         self.lift = lift_imu_board.build(machine, self.ls, self.clock)
+        self.lift_off = False  # True while the lift/IMU board is rebooting (no steps, no UART)
+        self.lift_boots = 1
+
+    def reboot_lift(self, down_ms=300.0):
+        """The lift/IMU board resets (brown-out, watchdog, reset button): outputs off, silent for
+        down_ms, then its firmware starts from nothing: uptime and IMU clock at 0, the lift not
+        homed, the BNO086 reset through RST (its game rotation vector starts again at yaw 0)."""
+        self.lift.safe()
+        self.lift_off = True
+
+        def boot():
+            self.lift = lift_imu_board.build(machine, self.ls, self.clock)
+            self.lift_off = False
+            self.lift_boots += 1
+            self.world.reset_imu_yaw()
+
+        self.clock.at(self.clock.now_us + int(down_ms * 1000), boot)
 
     def reverse_motor(self, wheel):
         """Wiring fault: swap the leads of one wheel's motor (0 FL, 1 FR, 2 RL, 3 RR)."""
@@ -60,7 +77,7 @@ class Robot:
         """The world ticks, both boards run their loops."""
         self.world.start()
         self.every(1000000 // self.cs.loop_hz, self.chassis.step)
-        self.every(self.ls.poll_us, self.lift.step)
+        self.every(self.ls.poll_us, lambda dt: None if self.lift_off else self.lift.step(dt))
 
     def now(self):
         return self.clock.now_us / 1e6

@@ -93,6 +93,7 @@ EVENTS = {
                 ("duration_s", 0.2, 10.0), ("lift_mm", 0.0, 500.0))),
     "lighting": ({"gain": None}, (("gain", 0.05, 4.0),)),
     "imu_reset": ({}, ()),
+    "lift_reboot": ({"down_ms": 300.0}, (("down_ms", 1.0, 10000.0),)),
 }  # fmt: skip
 
 GOTO_KEYS = ("goto", "timeout", "blind_s", "v_max", "w_max", "a_max", "alpha_max")

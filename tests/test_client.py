@@ -36,7 +36,8 @@ def test_status_pose_watch_and_commands_in_words(rig, capsys):  # noqa: F811 - t
     sup, chassis, lift = rig
     port = sup.api.getsockname()[1]
     udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    threading.Thread(target=_stream_imu, args=(lift, 3.0), daemon=True).start()
+    imu = threading.Thread(target=_stream_imu, args=(lift, 3.0), daemon=True)
+    imu.start()
     time.sleep(0.2)
 
     def camera():
@@ -77,10 +78,21 @@ def test_status_pose_watch_and_commands_in_words(rig, capsys):  # noqa: F811 - t
     cam.join()
     code, text = _run(port, "estop")
     assert code == 0 and "latched on the board" in text
-    assert _run(port, "lift", "home")[0] == 0 and _run(port, "gripper", "open")[0] == 0
-    time.sleep(0.2)
+    imu.join()
+    done = threading.Event()
+    threading.Thread(target=_lift_board_verdicts, args=(lift, done), daemon=True).start()
+    code, text = _run(port, "lift", "home")
+    assert code == 0 and text == "lift home: accepted", text
+    code, text = _run(port, "gripper", "open")
+    assert code == 0 and text.startswith("gripper open: accepted"), text
+    code, _text = _run(port, "lift", "height", "50")  # the board refuses: not homed
+    assert code == 1 and "not homed" in capsys.readouterr().err
+    code, text = _run(port, "gripper", "angles", "-90", "300")  # the board clamps
+    assert code == client.EXIT_CLAMPED and "CLAMPED" in text and "130.0" in text, text
+    done.set()
+    code, _text = _run(port, "lift", "stop")  # nobody answers now
+    assert code == 1 and "no verdict" in capsys.readouterr().err
     chassis.pump()
-    lift.pump()
     assert chassis.of(schema.ESTOP)
     assert (schema.LIFT_HOME, 0.0) in lift.of(schema.LIFT_CMD)
     assert (schema.SERVO_OPEN, 0.0, 0.0) in lift.of(schema.SERVO_CMD)
@@ -89,6 +101,28 @@ def test_status_pose_watch_and_commands_in_words(rig, capsys):  # noqa: F811 - t
     assert code == 1 and "within +-3000" in capsys.readouterr().err
     assert _run(port, "lift", "height")[0] == 1 and "needs a value" in capsys.readouterr().err
     udp.close()
+
+
+def _lift_board_verdicts(lift, done):
+    """The lift board's answers as the firmware gives them: height before homing refused, servo
+    angles clamped to 0..130 deg, the rest accepted (tests/test_match_faults.py has the real one)."""
+    answered = 0
+    while not done.wait(0.005):
+        try:
+            lift.pump()
+        except OSError:
+            return
+        cmds = [(m, s, v) for m, s, v in lift.got if m in (schema.LIFT_CMD, schema.SERVO_CMD)]
+        for m, seq, v in cmds[answered:]:
+            if m == schema.LIFT_CMD and v[0] == schema.LIFT_HEIGHT:
+                reply = (m, seq, schema.V_REFUSED, schema.F_NOT_HOMED, v[1], 0.0)
+            elif m == schema.SERVO_CMD and v[0] == schema.SERVO_ANGLES:
+                a, b = (min(130.0, max(0.0, x)) for x in v[1:])
+                reply = (m, seq, schema.V_CLAMPED, schema.F_BAD_COMMAND, a, b)
+            else:
+                reply = (m, seq, schema.V_ACCEPTED, schema.NO_REASON, 20.0, 20.0)
+            lift.link.send(schema.LIFT_REPLY, reply)
+        answered = len(cmds)
 
 
 def test_watch_rates_and_camera_age_from_successive_replies():

@@ -43,16 +43,34 @@ def running_supervisor(tmp_path, **settings):
     key_file.write_bytes(KEY + b"\n")
     cfg = {"supervisor": {"chassis_port": chassis.pty.path, "lift_port": lift.pty.path,
                           "udp_port": 0, "api_port": 0, "log_dir": str(tmp_path / "logs"),
-                          "hmac_key_file": str(key_file), "marker_id": 3, **settings}}  # fmt: skip
+                          "hmac_key_file": str(key_file), "marker_id": 3,
+                          # a loaded test machine can hold a heartbeat thread back 0.25 s
+                          "board_silent_s": 1.0, **settings}}  # fmt: skip
     sup = Supervisor(cfg)
     th = threading.Thread(target=sup.run, args=(20.0,), daemon=True)
     th.start()
+    beats = threading.Event()
+    threading.Thread(target=_chassis_alive, args=(chassis, beats), daemon=True).start()
     yield sup, chassis, lift
+    beats.set()
     sup.stop()
     th.join(5)
     sup.close()
     chassis.pty.close()
     lift.pty.close()
+
+
+def _chassis_alive(chassis, done, hz=10.0):
+    """The chassis board's heartbeats (its own Link: the test's sends are not interleaved): a board
+    silent for board_silent_s is down, its port open or not."""
+    link = Link(chassis.pty.uart.write, schema.NODE_CHASSIS)
+    k = 0
+    while not done.wait(1.0 / hz):
+        try:
+            link.heartbeat(k * 100, 1)
+        except OSError:
+            return
+        k += 1
 
 
 @pytest.fixture
@@ -134,10 +152,13 @@ def test_lost_imu_holds_the_robot_and_a_missing_port_is_reopened(tmp_path):
     link_path = tmp_path / "ttyLIFT"
     cfg = {"supervisor": {"chassis_port": chassis.pty.path, "lift_port": str(link_path),
                           "udp_port": 0, "api_port": 0, "log_dir": str(tmp_path / "logs"),
-                          "reopen_s": 0.1, "insecure_udp": True}}  # fmt: skip
+                          "reopen_s": 0.1, "insecure_udp": True,
+                          "board_silent_s": 1.0}}  # fmt: skip
     sup = Supervisor(cfg)
     th = threading.Thread(target=sup.run, args=(20.0,), daemon=True)
     th.start()
+    beats = threading.Event()
+    threading.Thread(target=_chassis_alive, args=(chassis, beats), daemon=True).start()
     try:
         api = Client("127.0.0.1", sup.api.getsockname()[1])
         time.sleep(0.3)
@@ -162,6 +183,7 @@ def test_lost_imu_holds_the_robot_and_a_missing_port_is_reopened(tmp_path):
         api.close()
         lift.pty.close()
     finally:
+        beats.set()
         sup.stop()
         th.join(5)
         sup.close()

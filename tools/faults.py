@@ -135,9 +135,11 @@ class Rig:
             self.boards.lift,
             self.boards.imu_on,
         )
+        # board_silent_s 1 s: a loaded machine can hold the fake boards' thread back 0.25 s
         sup = {"chassis_port": self.chassis.pty.path, "lift_port": self.lift.pty.path,
                "udp_port": 0, "api_port": 0, "log_dir": os.path.join(tmp, "logs"),
-               "marker_id": MARKER, "reopen_s": 0.1}  # fmt: skip
+               "marker_id": MARKER, "reopen_s": 0.1,
+               "board_silent_s": 1.0}  # fmt: skip
         if key:
             path = os.path.join(tmp, "key")
             with open(path, "wb") as f:
@@ -588,6 +590,9 @@ def case_kill9_replay(tmp, kills=4):
         proc = subprocess.Popen([sys.executable, "-m", "pi.supervisor", "--config", cfg],
                                 cwd=ROOT, stdout=subprocess.DEVNULL)  # fmt: skip
         udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        t_wait = time.monotonic() + 10.0  # a loaded machine starts Python slowly: wait for the log
+        while not os.path.isdir(os.path.join(d, "logs")) and time.monotonic() < t_wait:
+            time.sleep(0.02)
         try:
             boards.imu_on.set()
             for i in range(30 + 7 * k):  # about 1 to 1.7 s of camera at 30 Hz

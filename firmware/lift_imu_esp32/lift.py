@@ -26,10 +26,12 @@ class Lift:
         self._zero = 0.0  # mean count at the bottom stop
         self._ref_counts = 0.0  # count when the stall window began
         self._still_ms = 0
+        self.refusal = schema.NO_REASON  # F_* code of the last refused command
 
     def command(self, mode, value):
-        """Accept a lift command (schema.LIFT_*); False and a fault bit if refused."""
+        """Accept a lift command (schema.LIFT_*); False and a fault bit (also in .refusal) if refused."""
         s = self.s
+        self.refusal = schema.NO_REASON
         if mode == HOME:
             self.mode = HOME
             self.homed = False
@@ -41,18 +43,22 @@ class Lift:
             return True
         if not self.homed:
             self.faults |= 1 << schema.F_NOT_HOMED
+            self.refusal = schema.F_NOT_HOMED
             return False
         if mode == HEIGHT:
             if value < s.lift_min_mm or value > s.lift_max_mm:
                 self.faults |= 1 << schema.F_LIFT_LIMIT
+                self.refusal = schema.F_LIFT_LIMIT
                 return False
             self.target = value
         elif mode == SPEED:
             if abs(value) > s.speed_max:
                 self.faults |= 1 << schema.F_LIFT_LIMIT
+                self.refusal = schema.F_LIFT_LIMIT
                 return False
             self.target = value
         else:
+            self.refusal = schema.F_BAD_COMMAND
             return False
         self.faults &= ~((1 << schema.F_LIFT_LIMIT) | (1 << schema.F_LIFT_STALL))
         self.mode = mode

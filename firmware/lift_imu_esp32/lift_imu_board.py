@@ -98,8 +98,8 @@ class LiftImuBoard:
 
     def _receive(self, dt_ms):
         self._since_rx_ms += dt_ms
-        for msg_id, _seq, values in self.link.poll(self.uart):
-            self._handle(msg_id, values)
+        for msg_id, seq, values in self.link.poll(self.uart):
+            self._handle(msg_id, values, seq)
         self.faults = (self.faults & ~(1 << schema.F_FINGERPRINT)) | self.link.peer_fault()
         silent = self._since_rx_ms > self.s.link_timeout_ms
         if silent and not self.silent and self.s.on_silence == "safe":
@@ -107,7 +107,7 @@ class LiftImuBoard:
             self.servos.release()
         self.silent = silent
 
-    def _handle(self, msg_id, values):
+    def _handle(self, msg_id, values, seq=0):
         if msg_id == schema.HEARTBEAT:
             if self.link.peer_ok:
                 self._since_rx_ms = 0.0
@@ -120,6 +120,8 @@ class LiftImuBoard:
             return
         if not self.link.peer_ok:
             self.refused += 1
+            if msg_id != schema.LIFT_TEST:  # no heartbeat with our fingerprint yet
+                self._reply(msg_id, seq, schema.V_REFUSED, schema.F_FINGERPRINT, 0.0, 0.0)
             return
         self._since_rx_ms = 0.0
         if msg_id == schema.LIFT_TEST:
@@ -135,11 +137,26 @@ class LiftImuBoard:
             self.link.send(schema.LIFT_COUNTS, (left, right, self.duty_out))  # the start
         elif msg_id == schema.LIFT_CMD:
             self.test_ms = 0.0  # a lift command ends a test
-            self.lift.command(values[0], values[1])
-        elif values[0] == schema.SERVO_ANGLES:
-            self.servos.set(values[1], values[2])
+            if self.lift.command(values[0], values[1]):
+                self._reply(msg_id, seq, schema.V_ACCEPTED, schema.NO_REASON, values[1], 0.0)
+            else:
+                self._reply(msg_id, seq, schema.V_REFUSED, self.lift.refusal, values[1], 0.0)
         else:
-            self.servos.preset(values[0])
+            if values[0] == schema.SERVO_ANGLES:
+                asked = (values[1], values[2])
+                got = self.servos.set(values[1], values[2])
+            else:
+                got = self.servos.preset(values[0])
+                asked = got
+            clamped = abs(got[0] - asked[0]) > 0.05 or abs(got[1] - asked[1]) > 0.05
+            self._reply(msg_id, seq, schema.V_CLAMPED if clamped else schema.V_ACCEPTED,
+                        schema.F_BAD_COMMAND if clamped else schema.NO_REASON, got[0], got[1])  # fmt: skip
+
+    def _reply(self, msg_id, seq, verdict, reason, a, b):
+        """The verdict on a command (lift_reply), values clamped to what the field carries."""
+        a = -3000.0 if a < -3000.0 else 3000.0 if a > 3000.0 else a
+        b = -3000.0 if b < -3000.0 else 3000.0 if b > 3000.0 else b
+        self.link.send(schema.LIFT_REPLY, (msg_id, seq, verdict, reason, a, b))
 
     def _request_info(self):
         imu = self.imu
