@@ -148,6 +148,10 @@ def _f(v, fmt="%.1f"):
     return "-" if v is None else fmt % v
 
 
+def _age(age):
+    return "-" if age is None else "%.1f s" % age
+
+
 def pose_line(pose):
     """One line: centre x, y (mm, table frame), yaw (deg), 1-sigma position and yaw, flags."""
     if not pose:
@@ -156,7 +160,9 @@ def pose_line(pose):
     sxy = math.sqrt(max(0.0, (cov[0][0] + cov[1][1]) / 2.0))
     sth = math.degrees(math.sqrt(max(0.0, cov[2][2])))
     fl = pose.get("flags") or {}
-    words = [w for k, w in (("degraded", "DEGRADED: camera silent"),
+    missing = [w for k, w in (("imu_stale", "IMU silent"), ("camera_stale", "camera silent"))
+               if pose.get(k)] or ["camera silent"]  # fmt: skip
+    words = [w for k, w in (("degraded", "DEGRADED: " + ", ".join(missing)),
                             ("imu_blackout", "IMU BLACKOUT"), ("standstill", "standstill"))
              if fl.get(k)]  # fmt: skip
     if fl and not fl.get("initialized", True):
@@ -168,12 +174,22 @@ def pose_line(pose):
 
 def link_line(name, ln):
     """One board link's health in words."""
+    restarts = ""
+    if ln.get("restarts"):
+        age = ln.get("last_restart_age_s")
+        restarts = "; board restarted %d times%s" % (
+            ln["restarts"], "" if age is None else ", last %.1f s ago" % age)  # fmt: skip
     if not ln.get("up"):
-        return "%-9s DOWN (port not open; reopened %d times, lost %d times)" % (
-            name, ln.get("opens", 0), ln.get("losses", 0))  # fmt: skip
+        if ln.get("held_by"):
+            return "%-9s DOWN (port %s)%s" % (name, ln["held_by"], restarts)
+        return "%-9s DOWN (port not open; reopened %d times, lost %d times)%s" % (
+            name, ln.get("opens", 0), ln.get("losses", 0), restarts)  # fmt: skip
+    if ln.get("silent_s") is not None:
+        return "%-9s DOWN (port open, board silent for %.1f s)%s" % (name, ln["silent_s"], restarts)
     peer = "protocol ok" if ln.get("peer_ok") else "NO HEARTBEAT with our protocol"
-    return "%-9s up, %s, %d bad frames, %d lost frames, port lost %d times" % (
-        name, peer, ln.get("bad_frames", 0), ln.get("lost_frames", 0), ln.get("losses", 0))  # fmt: skip
+    return "%-9s up, %s, %d bad frames, %d lost frames, port lost %d times%s" % (
+        name, peer, ln.get("bad_frames", 0), ln.get("lost_frames", 0), ln.get("losses", 0),
+        restarts)  # fmt: skip
 
 
 def status_lines(st, pose=None):
@@ -181,6 +197,13 @@ def status_lines(st, pose=None):
     out = []
     flt = st.get("filter", {})
     out.append("supervisor: model %s, log %s" % (flt.get("model", "?"), st.get("log", "?")))
+    sto = st.get("storage")
+    if sto:
+        free = "-" if sto.get("free_mb") is None else "%.0f MB" % sto["free_mb"]
+        out.append("storage: %s; %s free in %s; runs kept to %g MB and %g days (%d pruned)" % (
+            "logging" if sto.get("logging") else "NOT LOGGING: %s" % sto.get("not_logging_why"),
+            free, sto.get("log_dir"), sto.get("keep_mb"), sto.get("keep_days"),
+            sto.get("pruned", 0)))  # fmt: skip
     out.append(pose_line(pose))
     out.append("links:")
     for name, ln in sorted(st.get("links", {}).items()):
@@ -190,7 +213,10 @@ def status_lines(st, pose=None):
         if key.endswith("_protocol"):
             out.append("  %s: %s" % (key[: -len("_protocol")], text))
     ch = boards.get("chassis_status")
-    if ch:
+    if ch and ch.get("stale"):
+        out.append("chassis board: NOT HEARD for %s (its last status is not shown as live)"
+                   % _age(ch.get("age_s")))  # fmt: skip
+    elif ch:
         out.append("chassis board: %s; wheel duties FL %+.2f FR %+.2f RL %+.2f RR %+.2f; last "
                    "command %d ms ago; faults: %s" % (
                        names.chassis_state(ch["state"]), ch["duty_fl"], ch["duty_fr"],
@@ -199,7 +225,9 @@ def status_lines(st, pose=None):
     else:
         out.append("chassis board: no status received")
     li = boards.get("lift_status")
-    if li:
+    if li and li.get("stale"):
+        out.append("lift/IMU board: NOT HEARD for %s" % _age(li.get("age_s")))
+    elif li:
         grip = (
             "limp"
             if li["servo_left"] < 0
@@ -212,7 +240,10 @@ def status_lines(st, pose=None):
     else:
         out.append("lift/IMU board: no status received")
     imu = boards.get("imu_status")
-    if imu:
+    if imu and imu.get("stale"):
+        out.append("IMU: NOT HEARD for %s (%d samples here)" % (_age(imu.get("age_s")),
+                                                               st.get("imu_samples", 0)))  # fmt: skip
+    elif imu:
         out.append("IMU: %d Hz measured on the board, %d samples here, %d dropped, %d sequence "
                    "gaps, %d resets" % (imu["rate_hz"], st.get("imu_samples", 0), imu["dropped"],
                                         imu["seq_gaps"], imu["resets"]))  # fmt: skip

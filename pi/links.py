@@ -99,6 +99,11 @@ class BoardPort:
             return None
         return now - since
 
+    def restarted(self):
+        """The board restarted (seen by other means): count it; its next uptime starts afresh."""
+        self.restarts += 1
+        self._uptime = None
+
     def heartbeat_uptime(self, uptime_ms):
         """The board's heartbeat uptime (ms): True if it went back (the board restarted)."""
         last, self._uptime = self._uptime, uptime_ms

@@ -340,7 +340,7 @@ class Supervisor:
                     self._restarted(port, now, "its uptime went back")
             elif msg_id == schema.IMU_SAMPLE:
                 if self.clockmap.went_back(v[_IMU_T]):
-                    self.lift.restarts += 1
+                    self.lift.restarted()  # its next heartbeat is the first of this boot
                     self._restarted(self.lift, now, "its IMU clock went back")
                 self._imu(v, now)
             elif msg_id == schema.FAULT:
@@ -692,7 +692,14 @@ class Supervisor:
             "links": {p.name: {"up": p.up, "opens": p.opens, "losses": p.losses,
                                "peer_ok": p.link.peer_ok, "foreign": p.link.peer_fault() != 0,
                                "bad_frames": p.link.decoder.bad_frames(),
-                               "lost_frames": p.link.decoder.lost} for p in self.ports()},
+                               "lost_frames": p.link.decoder.lost,
+                               "silent_s": p.silent(now), "held_by": p.held_by,
+                               "heard_age_s": None if p.last_rx is None else now - p.last_rx,
+                               "restarts": p.restarts,
+                               "last_restart_age_s": next((now - t for t, n, _w in
+                                                           reversed(self.restart_log)
+                                                           if n == p.name), None)}
+                      for p in self.ports()},
             "camera": {"accepted": self.validator.accepted, "rejected": dict(self.validator.rejected),
                        "other_markers": self.counters["other_markers"],
                        "age_s": self.camera_age(now), "rate_hz": h.camera_hz,
@@ -702,7 +709,7 @@ class Supervisor:
                        "bad_input": getattr(f, "bad_input", 0),
                        **self.delay_status()},
             "imu_samples": self.counters["imu"],
-            "boards": {k: api.names(k, v) if isinstance(v, dict) else v
+            "boards": {k: self._aged(k, api.names(k, v), now) if isinstance(v, dict) else v
                        for k, v in self.status.items()},
             "faults": self.faults[-10:],
             "fault_log": [{"t": t, "node": n, "node_name": api.NODE_NAMES.get(n, "unknown"),
@@ -718,6 +725,14 @@ class Supervisor:
             "counters": dict(self.counters),
             "clients": len(self.clients),
         }  # fmt: skip
+
+    def _aged(self, name, d, now):
+        """A board's status with its age (s) and stale: older than board_silent_s, it is what
+        the board said last, not what it does now."""
+        t = self.status_t.get(name)
+        d["age_s"] = None if t is None else now - t
+        d["stale"] = t is None or now - t > self.s.board_silent_s
+        return d
 
     # ---- motion (issue 16) -------------------------------------------------------------------------
     def _pose3(self):

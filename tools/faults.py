@@ -10,6 +10,7 @@ latency figures of bench.supervisor_bench (loaded-machine numbers, not pass/fail
 """
 
 import argparse
+import errno
 import json
 import math
 import os
@@ -69,6 +70,9 @@ class Boards:
         self.imu_on = threading.Event()
         self.imu_hz = imu_hz
         self.imu_sent = 0
+        t0 = time.monotonic()
+        self.boot = {"chassis": t0, "lift": t0}  # when each board (re)started: its clocks' zero
+        self.off_until = {"chassis": 0.0, "lift": 0.0}  # a board sends nothing until then
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, daemon=True)
         self._thread.start()
@@ -80,11 +84,16 @@ class Boards:
         t_next = time.monotonic()
         try:
             while not self._stop.is_set():
+                now = time.monotonic()
+                on = {n: now >= self.off_until[n] for n in ("chassis", "lift")}
+                up_ms = {n: int((now - self.boot[n]) * 1000) for n in ("chassis", "lift")}
                 if k % max(1, int(self.imu_hz / 10)) == 0:
-                    self.chassis.link.heartbeat(k, 1)
-                    self.lift.link.heartbeat(k, 1)
-                if self.imu_on.is_set():
-                    t_us = int(time.monotonic() * 1e6) & 0xFFFFFFFF
+                    if on["chassis"]:
+                        self.chassis.link.heartbeat(up_ms["chassis"], 1)
+                    if on["lift"]:
+                        self.lift.link.heartbeat(up_ms["lift"], 1)
+                if self.imu_on.is_set() and on["lift"]:
+                    t_us = int((now - self.boot["lift"]) * 1e6) & 0xFFFFFFFF
                     self.lift.link.send(schema.IMU_SAMPLE, (t_us, 0.0, 0.0, 0.0) + q + (3, 0))
                     self.imu_sent += 1
                 self.chassis.pump()
@@ -94,6 +103,17 @@ class Boards:
                 time.sleep(max(0.0, t_next - time.monotonic()))
         except OSError:
             pass  # the lines were closed
+
+    def reboot(self, name, down_s=0.3):
+        """Board name ("chassis", "lift") resets: silent for down_s, then its uptime and IMU clock
+        start again at 0 (the port stays open, as a UART or a USB adapter powered apart does)."""
+        now = time.monotonic()
+        self.off_until[name] = now + down_s
+        self.boot[name] = now + down_s
+
+    def hang(self, name):
+        """Board name stops sending (a hung loop, a brown-out that never recovers)."""
+        self.off_until[name] = float("inf")
 
     def close(self):
         self._stop.set()
@@ -541,6 +561,175 @@ def case_config_mistakes(tmp):
     )
 
 
+# ---- 5b: the faults a match brings --------------------------------------------------------------
+def case_lift_reboot(tmp):
+    """The lift/IMU board reboots (its clocks restart at 0): the filter fuses its IMU again at once."""
+    rig = Rig(tmp)
+    try:
+        _tracked_pose(rig)
+        rig.camera(0.5)
+        bad0 = rig.sup.filter.bad_input
+        rig.boards.reboot("lift", 0.3)
+        t_back = time.monotonic() + 0.3
+        rig.camera(1.0)
+        pose = rig.client().pose()
+        st = rig.client().status()
+        fused_again = rig.sup.last_imu is not None and rig.sup.last_imu > t_back
+        refused = rig.sup.filter.bad_input - bad0
+        ok = (fused_again and refused < 50 and not pose["imu_stale"]
+              and not pose["flags"]["imu_blackout"]
+              and st["links"]["lift_imu"].get("restarts", 0) == 1)  # fmt: skip
+        return ok, "restart seen %d times, %d samples refused after it, imu_stale %s, blackout %s" % (
+            st["links"]["lift_imu"].get("restarts", 0), refused, pose["imu_stale"],
+            pose["flags"]["imu_blackout"])  # fmt: skip
+    finally:
+        rig.close()
+
+
+def case_dead_board_open_port(tmp):
+    """The chassis board hangs, its port open: down within 0.3 s, velocity refused (client exit 1)."""
+    from pi import client
+
+    rig = Rig(tmp, extra={"board_silent_s": 0.25})
+    try:
+        time.sleep(0.5)
+        c = rig.client()
+        c.velocity(100, 0, 0)
+        rig.boards.hang("chassis")
+        t0 = time.monotonic()
+        down = None
+        while time.monotonic() - t0 < 2.0:
+            if c.status()["links"]["chassis"].get("silent_s") is not None:
+                down = time.monotonic() - t0
+                break
+            time.sleep(0.01)
+        with open(os.devnull, "w") as null:
+            old, sys.stderr = sys.stderr, null
+            try:
+                code = client.main(["--port", str(rig.sup.api.getsockname()[1]), "velocity", "100",
+                                    "0", "0", "--for", "0.1"], out=lambda _l: None)  # fmt: skip
+            finally:
+                sys.stderr = old
+        # heartbeats every 0.1 s: the last one came up to 0.1 s before the hang
+        ok = down is not None and down <= 0.3 and code == 1
+        return ok, "reported down %s after the board fell silent; velocity exit %d" % (
+            "never" if down is None else "%.2f s" % down, code)  # fmt: skip
+    finally:
+        rig.close()
+
+
+def case_second_supervisor(tmp):
+    """A second supervisor on the same serial ports: refuses to start, names the first, exit 75."""
+    rig = Rig(tmp)
+    try:
+        time.sleep(0.3)
+        cfg, _udp, _api = config_file(tmp, rig.boards)
+        r = subprocess.run([sys.executable, "-m", "pi.supervisor", "--config", cfg, "--duration",
+                            "2"], cwd=ROOT, capture_output=True, text=True, timeout=60)  # fmt: skip
+        named = "pid %d" % os.getpid() in r.stderr
+        ok = r.returncode == 75 and named and "Traceback" not in r.stderr
+        return ok, "exit %d, the holder %s" % (r.returncode, "named" if named else "NOT named")
+    finally:
+        rig.close()
+
+
+def _start(tmp, extra="", api_port=None):
+    """Exit code and stderr of `python -m pi.supervisor` on fake boards with extra settings (and
+    api_port instead of a free one)."""
+    boards = Boards()
+    try:
+        cfg, _udp, api = config_file(tmp, boards, extra)
+        if api_port is not None:
+            with open(cfg) as f:
+                text = f.read().replace("api_port = %d\n" % api, "api_port = %d\n" % api_port)
+            with open(cfg, "w") as f:
+                f.write(text)
+        r = subprocess.run([sys.executable, "-m", "pi.supervisor", "--config", cfg, "--duration",
+                            "0.5"], cwd=ROOT, capture_output=True, text=True, timeout=60)  # fmt: skip
+        return r.returncode, r.stderr
+    finally:
+        boards.close()
+
+
+def case_start_errors(tmp):
+    """Start-up errors: 2 = fix the config, 75 = try again; each names its socket; no traceback."""
+    rows = []
+    # an address not up yet (TEST-NET-1 is nobody's): try again
+    code, err = _start(tmp, 'udp_bind = "192.0.2.1"\n')
+    rows.append(("udp_bind not up", code == 75 and "camera UDP socket" in err
+                 and "Traceback" not in err, code))  # fmt: skip
+    busy = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    busy.bind(("127.0.0.1", 0))
+    busy.listen(1)
+    code, err = _start(tmp, api_port=busy.getsockname()[1])
+    busy.close()
+    rows.append(("API port in use", code == 75 and "API socket" in err
+                 and "Traceback" not in err, code))  # fmt: skip
+    code, err = _start(tmp, 'api_host = "not an address"\n')
+    rows.append(
+        ("bad api_host", code == 2 and "API socket" in err and "Traceback" not in err, code)
+    )
+    bad = [n for n, ok, _c in rows if not ok]
+    return not bad, ", ".join("%s: exit %d" % (n, c) for n, _ok, c in rows)
+
+
+class _FullFile:
+    """A log file on a disk with `room` bytes left: writes beyond fail with ENOSPC."""
+
+    def __init__(self, f, room):
+        self._f = f
+        self.room = room
+
+    def write(self, data):
+        if len(data) > self.room:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        self.room -= len(data)
+        return self._f.write(data)
+
+    def __getattr__(self, name):
+        return getattr(self._f, name)
+
+
+def case_log_disk_full(tmp):
+    """The log's disk fills while fusing: a warning, not logging, the filter and API go on."""
+    rig = Rig(tmp, thread=False)
+    try:
+        log = rig.sup.log.inner
+        log._f = _FullFile(log._f, 20000)
+        th = threading.Thread(target=rig.sup.run, args=(30.0,), daemon=True)
+        rig.thread = th
+        th.start()
+        _tracked_pose(rig)
+        rig.camera(1.5)
+        c = rig.client()
+        st, pose = c.status(), c.pose()
+        ok = (th.is_alive() and not st["storage"]["logging"] and "log_off" in
+              st["health"]["warnings"] and not pose["imu_stale"] and pose["camera_age_s"] < 0.2)  # fmt: skip
+        return ok, "alive %s, %s, pose current (camera age %.2f s)" % (
+            th.is_alive(), st["health"]["warnings"].get("log_off"), pose["camera_age_s"])  # fmt: skip
+    finally:
+        rig.close()
+
+
+def case_lift_no_verdict(tmp):
+    """A lift command the board never answers fails (client exit 1) instead of printing 'sent'."""
+    from pi import client
+
+    rig = Rig(tmp)
+    try:
+        time.sleep(0.3)
+        with open(os.devnull, "w") as null:
+            old, sys.stderr = sys.stderr, null
+            try:
+                code = client.main(["--port", str(rig.sup.api.getsockname()[1]), "lift", "height",
+                                    "1000"], out=lambda _l: None)  # fmt: skip
+            finally:
+                sys.stderr = old
+        return code == 1, "lift height 1000 with no verdict: exit %d" % code
+    finally:
+        rig.close()
+
+
 # ---- 6: latency and cost ---------------------------------------------------------------------
 def case_nodelay(tmp):
     """API sockets have TCP_NODELAY (no Nagle + delayed-ACK stall when a client also sends)."""
@@ -633,6 +822,12 @@ CASES = (
     ("tcp_nodelay", "TCP_NODELAY on API sockets", case_nodelay),
     ("hmac_c", "MAC computed in C", case_hmac_c),
     ("kill9_replay", "each replays, exit 0", case_kill9_replay),
+    ("lift_reboot", "IMU fused again at once, restart counted", case_lift_reboot),
+    ("dead_board_open_port", "down within 0.3 s, velocity exit 1", case_dead_board_open_port),
+    ("second_supervisor", "exit 75, the holder named", case_second_supervisor),
+    ("start_errors", "2 config / 75 try again, socket named", case_start_errors),
+    ("log_disk_full", "not logging, warned, still fusing", case_log_disk_full),
+    ("lift_no_verdict", "no verdict: exit 1, not 'sent'", case_lift_no_verdict),
 )  # fmt: skip
 
 
