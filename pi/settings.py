@@ -221,6 +221,10 @@ def supervisor_settings(overrides=None):
         raise SettingsError("[supervisor] setting model must be one of %s" % ", ".join(MODELS))
     if s.log_format not in ("csv", "mcap", "both"):
         raise SettingsError("[supervisor] setting log_format must be csv, mcap or both")
+    for key in ("chassis_port", "lift_port"):
+        if os.path.isdir(getattr(s, key)):
+            raise SettingsError("[supervisor] %s = %r is a directory, not a serial port"
+                                % (key, getattr(s, key)))  # fmt: skip
     if os.path.realpath(s.chassis_port) == os.path.realpath(s.lift_port):
         raise SettingsError(
             "[supervisor] chassis_port and lift_port are the same device (%s): each board needs its "

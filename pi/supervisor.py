@@ -23,6 +23,7 @@ import os
 import selectors
 import signal
 import socket
+import stat
 import sys
 import time
 
@@ -94,8 +95,23 @@ class _Client:
         self.waiting = False  # a lift/gripper verdict is due: its next request waits for it
 
 
+KEY_FILE_MAX = 4096  # bytes: a key file is a line of text, not /dev/zero
+
+
 def read_key(path):
-    """The shared HMAC key (protocol.datagram.read_key); SettingsError naming the setting."""
+    """The shared HMAC key (protocol.datagram.read_key); SettingsError naming the setting. A FIFO,
+    a device or a huge file is refused before it is read (it would hang or fill the memory)."""
+    if path:
+        try:
+            st = os.stat(path)
+        except OSError as e:
+            raise SettingsError("[supervisor] hmac_key_file: key file %s: %s" % (
+                path, e.strerror or e)) from None  # fmt: skip
+        if not stat.S_ISREG(st.st_mode) or st.st_size > KEY_FILE_MAX:
+            raise SettingsError(
+                "[supervisor] hmac_key_file: %s is not a key file (a regular file of at most %d "
+                "bytes; make one with python -m pi.keygen FILE)" % (path, KEY_FILE_MAX)
+            )
     try:
         return datagram.read_key(path)
     except datagram.KeyFileError as e:
@@ -120,6 +136,11 @@ class Supervisor:
                 "[supervisor] no hmac_key_file: camera poses would be accepted from anyone on the "
                 "network; make a key (python -m pi.keygen FILE) or set insecure_udp = true"
             )
+        if s.api_host not in ("127.0.0.1", "localhost", "::1") and not s.api_host.startswith(
+            "127."
+        ):
+            print("supervisor: WARNING api_host = %r: the robot-program API (it drives the robot) is "
+                  "open to the network, not only this computer" % s.api_host, flush=True)  # fmt: skip
         self.validator = datagram.PoseValidator(
             key, s.max_pose_age_ms, clock=clock, compare=hmac.compare_digest
         )

@@ -324,3 +324,20 @@ def test_lift_and_gripper_commands_get_the_real_boards_verdict(tmp_path):
     r = ask(op="lift", mode="height", value=100, wait_us=400000)
     assert not r["ok"] and r["verdict"] == "none" and "no verdict" in r["error"], r
     sup.close()
+
+
+# ---- start-up mistakes ---------------------------------------------------------------------------
+@pytest.mark.parametrize("kind", ["fifo", "device", "directory"])
+def test_a_key_file_that_is_no_file_is_refused_before_it_is_read(tmp_path, kind):
+    from pi.supervisor import read_key
+
+    path = {"fifo": tmp_path / "fifo", "device": "/dev/zero", "directory": tmp_path}[kind]
+    if kind == "fifo":
+        os.mkfifo(path)
+    with pytest.raises(SettingsError, match="not a key file"):
+        read_key(str(path))  # on the code before: a FIFO hangs, /dev/zero fills the memory
+
+
+def test_a_directory_as_serial_port_is_a_configuration_error(tmp_path):
+    with pytest.raises(SettingsError, match="directory"):
+        supervisor_settings({"chassis_port": str(tmp_path), "lift_port": "/dev/ttyUSB1"})
