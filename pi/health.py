@@ -58,7 +58,8 @@ class Health:
             elif port.link.peer_fault():
                 c[port.name + "_foreign"] = "%s board refused: %s" % (
                     port.name, port.link.mismatch_text())  # fmt: skip
-        for t, name, why in getattr(sup, "restart_log", ())[-1:]:
+        latest = {name: (t, why) for t, name, why in getattr(sup, "restart_log", ())}
+        for name, (t, why) in latest.items():
             if now - t < RESTART_SHOW_S:
                 c[name + "_restarted"] = "%s board restarted %.1f s ago (%s)" % (name, now - t, why)
         off = getattr(sup.log, "failed", None) if getattr(sup, "log", None) is not None else None

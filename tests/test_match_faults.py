@@ -15,7 +15,6 @@ from pi.ekf import Ekf
 from pi.links import BoardPort, ClockMap
 from pi.settings import SettingsError, filter_settings, supervisor_settings
 from sim import scenario
-from sim.__main__ import run_one
 from sim.transports import PtyPair
 
 
@@ -87,6 +86,8 @@ def _reboot_scenario(tmp_path):
 def test_a_lift_board_reboot_mid_run_is_fused_again_at_once_and_the_next_goto_arrives(tmp_path):
     """The real firmware on simulated boards: the lift/IMU board reboots at 8 s (300 ms down, then
     its clock, IMU driver and BNO086 start from nothing); a goto starts ~4 s later."""
+    from sim.__main__ import run_one
+
     r = run_one(_reboot_scenario(tmp_path), "lockstep", str(tmp_path / "run"), progress=None)
     log = eventlog.read_log(r["log"])
     restarts = [t for t, k, _row in log.inputs if k == "imu_restart"]
@@ -295,7 +296,7 @@ def test_lift_and_gripper_commands_get_the_real_boards_verdict(tmp_path):
                      sockets=False)  # fmt: skip
     robot.start()
     robot.every(1000, lambda _dt: sup.pump(robot.now()))
-    robot.clock.advance_us(1000000)  # heartbeats exchanged
+    robot.clock.advance_us(500000)  # heartbeats exchanged
     c = _Client(_Socket(), robot.now())
     sup.clients.append(c)
 
@@ -311,8 +312,9 @@ def test_lift_and_gripper_commands_get_the_real_boards_verdict(tmp_path):
     r = ask(op="gripper", left=-90, right=300)
     assert r["ok"] and r["verdict"] == "clamped" and r["applied_deg"] == [0.0, 130.0], r
     assert ask(op="gripper", preset="open")["verdict"] == "accepted"
+    robot.lift_rig.pos = 3.0  # mm: the carriage near its bottom stop (homing is then short)
     assert ask(op="lift", mode="home")["verdict"] == "accepted"
-    robot.clock.advance_us(3000000)  # the lift finds its bottom stop
+    robot.clock.advance_us(800000)  # the lift finds its bottom stop (stall_ms 300 ms there)
     assert sup.status["lift_status"]["homed"] == 1
     for req in ({"mode": "height", "value": 1000}, {"mode": "speed", "value": 500}):
         r = ask(op="lift", **req)
