@@ -343,3 +343,29 @@ def test_a_key_file_that_is_no_file_is_refused_before_it_is_read(tmp_path, kind)
 def test_a_directory_as_serial_port_is_a_configuration_error(tmp_path):
     with pytest.raises(SettingsError, match="directory"):
         supervisor_settings({"chassis_port": str(tmp_path), "lift_port": "/dev/ttyUSB1"})
+
+
+@pytest.mark.parametrize("fmt", ["csv", "mcap"])
+def test_a_board_restart_in_the_log_replays_exactly(tmp_path, fmt):
+    """The restart is an input of the log (IMU_RESTART, /input/imu_restart): a replay re-arms the
+    filter at the same place and reproduces the estimates bit for bit."""
+    from pi import models, runner
+
+    path = str(tmp_path / ("run-x." + fmt))
+    settings = models.settings_dict(filter_settings({"cam_delay": 0.0}))
+    log = (eventlog.EventLog(path, "ekf", settings) if fmt == "csv"
+           else mcap_log.Tee(mcap_log.McapLog(path, "ekf", settings)))  # fmt: skip
+    live = models.make("ekf", settings)
+    for k in range(1200):  # 3 s; the board reboots at 1.5 s (yaw reference 0.2 -> 0)
+        t = k / 400.0 + (0.3 if k >= 600 else 0.0)
+        if k == 600:
+            runner.feed(live, "imu_restart", (t,), log)
+        runner.feed(live, "imu", (t, 0.0, 0.0, 0.2 if k < 600 else 0.0), log)
+        if k % 13 == 0:
+            runner.feed(live, "camera", (t, 1200.0, 800.0, 0.9, 0.0, 1.5, 0.01), log)
+    log.close()
+    back = eventlog.read_log(path)
+    assert [k for _t, k, _r in back.inputs].count("imu_restart") == 1
+    from pi.replay import compare, replay
+
+    assert compare(back.estimates, replay(back)) == 0.0
