@@ -122,6 +122,8 @@ def _stop(sup, req, now, client):
 
 def _estop(sup, req, now, client):
     _stop(sup, req, now, client)
+    if sup.chassis.up and sup.chassis.silent(now) is not None:
+        sup.chassis.link.send(schema.ESTOP, (1,))  # a board we cannot hear may still listen
     sup.require(sup.chassis)
     sup.chassis.link.send(schema.ESTOP, (1,))
     return {"ok": True, "note": "latched on the board until a zero velocity is sent"}
