@@ -312,6 +312,43 @@ def test_servo_endpoints_clamp_and_presets():
     assert b.board.servos.angles == [b.s.servo_close_deg, b.s.servo_close_deg]
 
 
+def _replies(b):
+    """(msg_id, seq, verdict, reason, a, b) of every lift_reply the board sent."""
+    return [tuple(v) for m, _s, v in b.msgs if m == schema.LIFT_REPLY]
+
+
+def test_every_lift_and_servo_command_gets_its_verdict_with_its_sequence_number():
+    b = Board()
+    b.run(100)
+    seq = b.pi.send(schema.LIFT_CMD, (schema.LIFT_HEIGHT, 50.0))  # not homed yet
+    b.run(20)
+    assert _replies(b)[-1] == (schema.LIFT_CMD, seq, schema.V_REFUSED, schema.F_NOT_HOMED, 50.0,
+                               0.0)  # fmt: skip
+    seq = b.pi.send(schema.SERVO_CMD, (schema.SERVO_ANGLES, -90.0, 300.0))
+    b.run(20)
+    assert _replies(b)[-1] == (schema.SERVO_CMD, seq, schema.V_CLAMPED, schema.F_BAD_COMMAND, 0.0,
+                               130.0)  # fmt: skip
+    seq = b.pi.send(schema.LIFT_CMD, (HOME, 0))
+    b.run(2500)
+    assert _replies(b)[-1][:3] == (schema.LIFT_CMD, seq, schema.V_ACCEPTED)
+    for mode, value in ((schema.LIFT_HEIGHT, 1000.0), (schema.LIFT_SPEED, 500.0)):
+        seq = b.pi.send(schema.LIFT_CMD, (mode, value))
+        b.run(20)
+        assert _replies(b)[-1][:4] == (schema.LIFT_CMD, seq, schema.V_REFUSED, schema.F_LIFT_LIMIT)
+    seq = b.pi.send(schema.LIFT_CMD, (schema.LIFT_HEIGHT, 120.0))
+    b.run(20)
+    assert _replies(b)[-1] == (schema.LIFT_CMD, seq, schema.V_ACCEPTED, schema.NO_REASON, 120.0,
+                               0.0)  # fmt: skip
+
+
+def test_a_command_from_a_pi_never_heard_is_refused_and_says_so():
+    b = Board(pi_fingerprint=schema.FINGERPRINT ^ 3)
+    b.run(50)
+    seq = b.pi.send(schema.LIFT_CMD, (HOME, 0))
+    b.run(20)
+    assert _replies(b)[-1][:4] == (schema.LIFT_CMD, seq, schema.V_REFUSED, schema.F_FINGERPRINT)
+
+
 def test_wrong_fingerprint_refused_and_silence_goes_safe_when_set():
     b = Board(pi_fingerprint=schema.FINGERPRINT ^ 3)
     b.run(50)
