@@ -204,7 +204,7 @@ class Supervisor:
                          "api_internal": 0, "foreign_imu": 0, "unverified_imu": 0, "faults": 0,
                          "clients_evicted": 0, "clients_idle": 0,
                          "board_restarts": 0, "verdicts": 0, "refused_by_board": 0,
-                         "verdict_timeouts": 0}  # fmt: skip
+                         "verdict_timeouts": 0, "clients_unread": 0}  # fmt: skip
         self.pending = {}  # (msg_id, seq) of a lift/gripper command -> (client, deadline s)
         self._next_cmd = 0.0
         self._next_beat = 0.0
@@ -624,7 +624,10 @@ class Supervisor:
             return
         try:
             c.sock.sendall((json.dumps(obj) + "\n").encode())
-        except (BlockingIOError, OSError):
+        except (BlockingIOError, OSError) as e:
+            self.counters["clients_unread"] += 1
+            print("supervisor: API client dropped: it does not read what it is sent (%s)"
+                  % (getattr(e, "strerror", None) or type(e).__name__), flush=True)  # fmt: skip
             self._drop(c)
 
     def _client_read(self, c, now):
