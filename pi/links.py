@@ -220,7 +220,7 @@ class ClockMap:
     the previous one (and not a wrap) does the same by itself.
     """
 
-    BACK_US = 1000000  # us: a clock that goes back this far (not a wrap) restarted
+    BACK_US = 100000  # us: a clock that goes back this far (not a wrap) restarted (stamps arrive in order)
 
     def __init__(self, slack_ppm=200.0):
         self._last_raw = None
