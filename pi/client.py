@@ -15,10 +15,12 @@
     python -m pi.client teleop [--step MM_S] [--turn-step RAD_S]   keyboard driving (bring-up)
 
 Every command takes --host, --port (or --config FILE: the supervisor's TOML, for api_host/api_port)
-and --json (the raw reply). Exit 0: done (with --wait: arrived); 1: the supervisor refused (the
-message says why), or the motion failed or was cancelled; 2: no supervisor to talk to, or a bad
-command line. goto and path give way to opponents (docs/motion.md); with --wait, Ctrl-C cancels
-the motion; without it the command returns once the motion has started.
+and --json (the raw reply). Exit 0: done (with --wait: arrived); 1: the supervisor or the board
+refused (the message says why), the board gave no verdict in time, or the motion failed or was
+cancelled; 2: no supervisor to talk to, or a bad command line; 3: done, but clamped to the board's
+range (lift and gripper commands are answered with the board's verdict). goto and path give way to
+opponents (docs/motion.md); with --wait, Ctrl-C cancels the motion; without it the command returns
+once the motion has started.
 
 As a library:
 
@@ -177,6 +179,10 @@ def _f(v, fmt="%.1f"):
     return "-" if v is None else fmt % v
 
 
+def _age(age):
+    return "-" if age is None else "%.1f s" % age
+
+
 def pose_line(pose):
     """One line: centre x, y (mm, table frame), yaw (deg), 1-sigma position and yaw, flags."""
     if not pose:
@@ -185,7 +191,9 @@ def pose_line(pose):
     sxy = math.sqrt(max(0.0, (cov[0][0] + cov[1][1]) / 2.0))
     sth = math.degrees(math.sqrt(max(0.0, cov[2][2])))
     fl = pose.get("flags") or {}
-    words = [w for k, w in (("degraded", "DEGRADED: camera silent"),
+    missing = [w for k, w in (("imu_stale", "IMU silent"), ("camera_stale", "camera silent"))
+               if pose.get(k)] or ["camera silent"]  # fmt: skip
+    words = [w for k, w in (("degraded", "DEGRADED: " + ", ".join(missing)),
                             ("imu_blackout", "IMU BLACKOUT"), ("standstill", "standstill"))
              if fl.get(k)]  # fmt: skip
     if fl and not fl.get("initialized", True):
@@ -197,12 +205,22 @@ def pose_line(pose):
 
 def link_line(name, ln):
     """One board link's health in words."""
+    restarts = ""
+    if ln.get("restarts"):
+        age = ln.get("last_restart_age_s")
+        restarts = "; board restarted %d times%s" % (
+            ln["restarts"], "" if age is None else ", last %.1f s ago" % age)  # fmt: skip
     if not ln.get("up"):
-        return "%-9s DOWN (port not open; reopened %d times, lost %d times)" % (
-            name, ln.get("opens", 0), ln.get("losses", 0))  # fmt: skip
+        if ln.get("held_by"):
+            return "%-9s DOWN (port %s)%s" % (name, ln["held_by"], restarts)
+        return "%-9s DOWN (port not open; reopened %d times, lost %d times)%s" % (
+            name, ln.get("opens", 0), ln.get("losses", 0), restarts)  # fmt: skip
+    if ln.get("silent_s") is not None:
+        return "%-9s DOWN (port open, board silent for %.1f s)%s" % (name, ln["silent_s"], restarts)
     peer = "protocol ok" if ln.get("peer_ok") else "NO HEARTBEAT with our protocol"
-    return "%-9s up, %s, %d bad frames, %d lost frames, port lost %d times" % (
-        name, peer, ln.get("bad_frames", 0), ln.get("lost_frames", 0), ln.get("losses", 0))  # fmt: skip
+    return "%-9s up, %s, %d bad frames, %d lost frames, port lost %d times%s" % (
+        name, peer, ln.get("bad_frames", 0), ln.get("lost_frames", 0), ln.get("losses", 0),
+        restarts)  # fmt: skip
 
 
 def status_lines(st, pose=None):
@@ -210,6 +228,13 @@ def status_lines(st, pose=None):
     out = []
     flt = st.get("filter", {})
     out.append("supervisor: model %s, log %s" % (flt.get("model", "?"), st.get("log", "?")))
+    sto = st.get("storage")
+    if sto:
+        free = "-" if sto.get("free_mb") is None else "%.0f MB" % sto["free_mb"]
+        out.append("storage: %s; %s free in %s; runs kept to %g MB and %g days (%d pruned)" % (
+            "logging" if sto.get("logging") else "NOT LOGGING: %s" % sto.get("not_logging_why"),
+            free, sto.get("log_dir"), sto.get("keep_mb"), sto.get("keep_days"),
+            sto.get("pruned", 0)))  # fmt: skip
     out.append(pose_line(pose))
     out.append("links:")
     for name, ln in sorted(st.get("links", {}).items()):
@@ -219,7 +244,10 @@ def status_lines(st, pose=None):
         if key.endswith("_protocol"):
             out.append("  %s: %s" % (key[: -len("_protocol")], text))
     ch = boards.get("chassis_status")
-    if ch:
+    if ch and ch.get("stale"):
+        out.append("chassis board: NOT HEARD for %s (its last status is not shown as live)"
+                   % _age(ch.get("age_s")))  # fmt: skip
+    elif ch:
         out.append("chassis board: %s; wheel duties FL %+.2f FR %+.2f RL %+.2f RR %+.2f; last "
                    "command %d ms ago; faults: %s" % (
                        names.chassis_state(ch["state"]), ch["duty_fl"], ch["duty_fr"],
@@ -228,7 +256,9 @@ def status_lines(st, pose=None):
     else:
         out.append("chassis board: no status received")
     li = boards.get("lift_status")
-    if li:
+    if li and li.get("stale"):
+        out.append("lift/IMU board: NOT HEARD for %s" % _age(li.get("age_s")))
+    elif li:
         grip = (
             "limp"
             if li["servo_left"] < 0
@@ -241,7 +271,10 @@ def status_lines(st, pose=None):
     else:
         out.append("lift/IMU board: no status received")
     imu = boards.get("imu_status")
-    if imu:
+    if imu and imu.get("stale"):
+        out.append("IMU: NOT HEARD for %s (%d samples here)" % (_age(imu.get("age_s")),
+                                                               st.get("imu_samples", 0)))  # fmt: skip
+    elif imu:
         out.append("IMU: %d Hz measured on the board, %d samples here, %d dropped, %d sequence "
                    "gaps, %d resets" % (imu["rate_hz"], st.get("imu_samples", 0), imu["dropped"],
                                         imu["seq_gaps"], imu["resets"]))  # fmt: skip
@@ -391,6 +424,20 @@ class Watch:
         return lines + safety
 
 
+EXIT_CLAMPED = 3  # done, but not as asked: the board clamped the values to its range
+
+
+def _verdict(reply):
+    """The board's verdict on a lift or gripper command, in words."""
+    v = reply.get("verdict", "sent")
+    if v == "clamped":
+        return "CLAMPED: %s" % reply.get("note", "to the board's range")
+    if "applied_deg" in reply:
+        left, right = reply["applied_deg"]
+        return "%s (left %.1f, right %.1f deg)" % (v, left, right)
+    return v
+
+
 def _connect(args):
     host, port = args.host, args.port
     if args.config:
@@ -463,16 +510,19 @@ def _cmd(bot, args, out):
                 "lift %s needs a value (%s)"
                 % (args.mode, "mm" if args.mode == "height" else "mm/s")
             )
-        bot.lift(args.mode, args.value or 0.0)
-        out("lift %s%s: sent" % (args.mode, "" if args.value is None else " %g" % args.value))
+        reply = bot.lift(args.mode, args.value or 0.0)
+        out(json.dumps(reply) if args.json else "lift %s%s: %s" % (
+            args.mode, "" if args.value is None else " %g" % args.value, _verdict(reply)))  # fmt: skip
+        return EXIT_CLAMPED if reply.get("verdict") == "clamped" else 0
     elif c == "gripper":
         if args.preset == "angles":
             if args.left is None or args.right is None:
                 raise ApiError("gripper angles needs LEFT_DEG and RIGHT_DEG")
-            bot.gripper(left=args.left, right=args.right)
+            reply = bot.gripper(left=args.left, right=args.right)
         else:
-            bot.gripper(args.preset)
-        out("gripper %s: sent" % args.preset)
+            reply = bot.gripper(args.preset)
+        out(json.dumps(reply) if args.json else "gripper %s: %s" % (args.preset, _verdict(reply)))
+        return EXIT_CLAMPED if reply.get("verdict") == "clamped" else 0
     elif c == "velocity":
         t_end = time.monotonic() + args.for_s
         warned = None

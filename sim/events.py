@@ -1,6 +1,6 @@
 """Timed scenario events, put on the simulated clock (host): the mast is bumped, the robot is lifted
-and put down elsewhere, the light changes, the BNO086 resets itself, an operator e-stops or releases,
-a robot program sends a request, the start cord is pulled."""
+and put down elsewhere, the light changes, the BNO086 resets itself, the lift/IMU board reboots, an
+operator e-stops or releases, a robot program sends a request, the start cord is pulled."""
 
 import math
 
@@ -8,7 +8,8 @@ import math
 def schedule(sc, clock, world, emu, camera, on_event=None, request=None, robot=None):
     """Schedule every event of sc on clock (sim.hw.simclock): world (sim.world.World), emu (the
     BNO086 emulator), camera (sim.camera.CameraRig), request(dict) -> reply (the supervisor's API),
-    robot (sim.rig.Robot: its start cord). on_event(e, t_s) is called as each one fires."""
+    robot (sim.rig.Robot: its start cord, its boards reboot). on_event(e, t_s) is called as each
+    one fires."""
     for e in sc["events"]:
         clock.at(
             int(round(e["t"] * 1e6)),
@@ -33,5 +34,9 @@ def _fire(e, clock, world, emu, camera, on_event, request=None, robot=None):
         request(dict(a))
     elif kind == "cord_pull":
         robot.pull_cord()
+    elif kind == "lift_reboot":
+        if robot is None:
+            raise ValueError("a lift_reboot event needs the simulated robot (lockstep mode)")
+        robot.reboot_lift(a["down_ms"])
     if on_event is not None:
         on_event(e, clock.now_us / 1e6)

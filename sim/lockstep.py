@@ -26,7 +26,9 @@ class UartSerial:
     the line is broken (reads, writes and opens fail like a pulled USB adapter)."""
 
     def __init__(self, uart, down=None):
-        self.uart = uart
+        self._uart = (
+            uart if callable(uart) else (lambda: uart)
+        )  # a board that reboots: its new UART
         self.down = down or (lambda: False)
         if self.down():
             raise OSError("simulated link down")
@@ -34,12 +36,12 @@ class UartSerial:
     def read(self, n=4096):
         if self.down():
             raise OSError("simulated link down")
-        return self.uart.sim_take()
+        return self._uart().sim_take()
 
     def write(self, data):
         if self.down():
             raise OSError("simulated link down")
-        self.uart.sim_feed(data)
+        self._uart().sim_feed(data)
         return len(data)
 
     def fileno(self):
@@ -98,7 +100,7 @@ def board_ports(robot, chassis_down=None):
             "chassis", "sim", 0, opener=lambda *a, **k: UartSerial(robot.chassis.uart, chassis_down)
         ),  # fmt: skip
         "lift_imu": BoardPort(
-            "lift_imu", "sim", 0, opener=lambda *a, **k: UartSerial(robot.lift.uart)
+            "lift_imu", "sim", 0, opener=lambda *a, **k: UartSerial(lambda: robot.lift.uart)
         ),
     }
 

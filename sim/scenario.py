@@ -102,6 +102,7 @@ EVENTS = {
     "release": ({}, ()),  # the API's release op
     "cord_pull": ({}, ()),  # the start cord is pulled (needs the scenario's match)
     "api": (None, ()),  # one API request as a robot program sends it: {"op": ..., ...}
+    "lift_reboot": ({"down_ms": 300.0}, (("down_ms", 1.0, 10000.0),)),
 }  # fmt: skip
 
 SAFETY_EVENTS = ("estop", "release", "cord_pull", "api")  # judged by sim.metrics.safety_metrics
