@@ -12,7 +12,7 @@ import pytest
 
 from pi.filters.ekf import Ekf
 from pi.links import BoardPort, ClockMap
-from pi.logs import eventlog, logstore, mcap_log
+from pi.logs import eventlog, logstore, mcap_log, read_log
 from pi.settings import SettingsError, filter_settings, supervisor_settings
 from sim import scenario
 from sim.transports import PtyPair
@@ -89,7 +89,7 @@ def test_a_lift_board_reboot_mid_run_is_fused_again_at_once_and_the_next_goto_ar
     from sim.__main__ import run_one
 
     r = run_one(_reboot_scenario(tmp_path), "lockstep", str(tmp_path / "run"), progress=None)
-    log = eventlog.read_log(r["log"])
+    log = read_log(r["log"])
     restarts = [t for t, k, _row in log.inputs if k == "imu_restart"]
     assert len(restarts) == 1 and 8.3 <= restarts[0] < 8.4, restarts
     imu = np.array([t for t, k, _row in log.inputs if k == "imu"])
@@ -364,7 +364,7 @@ def test_a_board_restart_in_the_log_replays_exactly(tmp_path, fmt):
         if k % 13 == 0:
             runner.feed(live, "camera", (t, 1200.0, 800.0, 0.9, 0.0, 1.5, 0.01), log)
     log.close()
-    back = eventlog.read_log(path)
+    back = read_log(path)
     assert [k for _t, k, _r in back.inputs].count("imu_restart") == 1
     from pi.replay import compare, replay
 
