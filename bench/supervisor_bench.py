@@ -57,7 +57,7 @@ def bench(n=400, sending=True, process=False, live=False, mcap=False):
         cfg["supervisor"]["log_format"] = "both"
     proc = viewer = None
     if process:
-        from tools.faults import ROOT, free_port
+        from sim.harness import ROOT, free_port
 
         udp_port, api_port = free_port(socket.SOCK_DGRAM), free_port()
         path = os.path.join(tmp, "sup.toml")
@@ -279,7 +279,7 @@ def _window(boards, api, phase, seconds, camera, pid=None, udp_port=None):
 def hardening(nice=0):
     """Rows (name, expected, observed, ok) of the flood, burst and latency figures; nice: the
     supervisor's scheduling priority (e.g. -10, as root: what a dedicated Pi gives it)."""
-    from tools.faults import KEY, MARKER, ROOT, Boards, config_file
+    from sim.harness import KEY, MARKER, ROOT, Boards, config_file
 
     tmp = tempfile.mkdtemp(prefix="supharden-")
     boards = Boards()
@@ -392,10 +392,9 @@ if __name__ == "__main__":
     if sys.argv[1:2] == ["flood"]:
         flood_main(sys.argv[2:])
     elif sys.argv[1:2] == ["hardening"]:
-        from tools.faults import _table
-
         nice = int(sys.argv[3]) if sys.argv[2:3] == ["--nice"] else 0
-        _table([(n, e, o, "PASS" if ok else "FAIL") for n, e, o, ok in hardening(nice)])
+        for n, e, o, ok in hardening(nice):
+            print("%-40s %-30s %s  %s" % (n, e, o, "PASS" if ok else "FAIL"), flush=True)
     elif "--compare" in sys.argv[1:]:
         r = compare(rounds=7)
         for k in ("off", "live", "live+mcap"):

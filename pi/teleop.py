@@ -19,6 +19,8 @@ import signal
 import sys
 import time
 
+from pi.robot import ApiError
+
 RENEW_S = 0.1  # the velocity is sent again this often (the supervisor's cmd_timeout_s is 0.5 s)
 AXIS_KEYS = {"w": (0, 1), "s": (0, -1), "a": (1, 1), "d": (1, -1), "j": (2, 1), "l": (2, -1),
              "\x1b[A": (0, 1), "\x1b[B": (0, -1), "\x1b[D": (1, 1), "\x1b[C": (1, -1)}  # fmt: skip
@@ -146,8 +148,6 @@ def run(bot, args, out=print, fd=None, write=None):
 
 def _send(bot, twist, frame):
     """Send the twist (a stop when it is zero); the status line's words."""
-    from pi.client import ApiError
-
     try:
         if not any(twist):
             bot.stop()
@@ -160,8 +160,6 @@ def _send(bot, twist, frame):
 
 
 def _stop(bot):
-    from pi.client import ApiError
-
     try:
         bot.stop()
         return "stop sent"

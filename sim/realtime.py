@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from pi.keygen import keygen
+from sim.harness import free_port, supervisor_toml
 from sim.lockstep import supervisor_config
 from sim.scenario import Program, duration
 
@@ -166,30 +167,6 @@ class Relay:
         self.tx.close()
 
 
-def _free_port():
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
-def _toml(cfg):
-    """A config dict of sections (flat values) as TOML: strings quoted, ints as ints, else floats."""
-    out = []
-    for name, values in cfg.items():
-        out.append("[%s]" % name)
-        for k, v in values.items():
-            if isinstance(v, str):
-                out.append('%s = "%s"' % (k, v))
-            elif isinstance(v, int) and not isinstance(v, bool):
-                out.append("%s = %d" % (k, v))
-            else:
-                out.append("%s = %r" % (k, float(v)))
-        out.append("")
-    return "\n".join(out)
-
-
 def _spawn(argv, env, merge_stderr=True):
     """`python -m argv...` in the repository root, stdout piped (stderr too, unless merge_stderr is
     False: then it goes to ours)."""
@@ -240,7 +217,7 @@ def run(sc, out_dir, progress=print, live=False):
     relay = None
     try:
         info = json.loads(world.stdout.readline())
-        udp_port, api_port = _free_port(), _free_port()
+        udp_port, api_port = free_port(), free_port()
         cfg_path = os.path.join(out_dir, "supervisor.toml")
         net, rb = sc["network"], sc["robot"]
         cfg = supervisor_config(sc, os.path.join(out_dir, "logs"))
@@ -252,12 +229,12 @@ def run(sc, out_dir, progress=print, live=False):
         sup_cfg.update(chassis_port=info["chassis"], lift_port=info["lift_imu"],
                        udp_port=udp_port, api_port=api_port, reopen_s=0.2, hmac_key_file=key_path)  # fmt: skip
         if live:  # the Foxglove live view and an MCAP recording
-            live_port = 8765 if _port_free(8765) else _free_port()
+            live_port = 8765 if _port_free(8765) else free_port()
             sup_cfg.update(live=1, live_port=live_port, log_format="both")
             print("  live view: open ws://127.0.0.1:%d in Foxglove (layout: deploy/foxglove-"
                   "layout.json)" % live_port, flush=True)  # fmt: skip
         with open(cfg_path, "w") as f:
-            f.write(_toml(cfg))
+            f.write(supervisor_toml(cfg))
         sup = _spawn(["pi.supervisor", "--config", cfg_path, "--duration", total + warm + 2.0], env)
         procs.append(sup)
         relay = Relay(

@@ -226,7 +226,7 @@ def test_keygen_writes_a_key_the_reader_accepts_and_refuses_to_overwrite(tmp_pat
 
 
 def test_health_warns_when_inputs_degrade_and_status_has_words(tmp_path, capsys):
-    from tools.faults import Rig
+    from sim.harness import Rig
 
     rig = Rig(str(tmp_path), extra={"health_s": 0.5})
     try:
