@@ -123,6 +123,7 @@ class Ekf(Filter):
         self._accel_peak_t = None  # time of the sample that last updated it (s)
         self._yaw = None  # IMU yaw at the horizon (rad)
         self._yaw_now = None  # newest IMU yaw (rad)
+        self._psi_known = False  # the IMU yaw offset is aligned to an IMU yaw (else a guess)
         self._out = OutputPredictor(self._RING)
         self._k_in = 0  # IMU samples seen
         self._k_ekf = 0  # IMU samples consumed by the EKF
@@ -165,6 +166,8 @@ class Ekf(Filter):
         self._last_imu_t = t
         self._yaw_now = yaw
         self._buf.imu.append((t, bx, by, yaw))
+        if self.initialized and not self._psi_known:
+            self._align_psi(t, yaw)
         self._k_in += 1
         if self.initialized:
             self._advance(t - self.horizon)
@@ -211,6 +214,9 @@ class Ekf(Filter):
                 if t_s <= t_c:
                     self._yaw = yaw_s
             self._initialize(t_c, x, y, theta)
+            if not self._psi_known and self._buf.imu:  # the IMU began after the capture
+                t_s, _bx, _by, yaw_s = self._buf.imu[0]
+                self._align_psi(t_s, yaw_s)
             self._last_cam_t = t_c
             if self._last_imu_t is not None:
                 self._advance(self._last_imu_t - self.horizon)
@@ -289,8 +295,22 @@ class Ekf(Filter):
             "standstill": self.t is not None and self._standstill(self.t),
         }  # fmt: skip
 
+    def _align_psi(self, t, yaw):
+        """Set the IMU yaw offset from the first IMU yaw (rad) seen after a start without one, at
+        t (s, after the state's time): psi = theta + omega (t - t_state) - yaw, doubted as theta
+        and by init_sigma_theta more. Until then the pose's yaw is the state's, not yaw + psi."""
+        dt = max(0.0, t - self.t)
+        x, P = self.x, self.P
+        x[S.PSI] = wrap(x[S.TH] + x[S.OM] * dt - yaw)
+        row = P[S.TH] + dt * P[S.OM]
+        P[S.PSI, :] = row
+        P[:, S.PSI] = row
+        P[S.PSI, S.PSI] = (P[S.TH, S.TH] + 2.0 * dt * P[S.TH, S.OM] + dt * dt * P[S.OM, S.OM]
+                           + self.s.init_sigma_theta**2)  # fmt: skip
+        self._psi_known = True
+
     def _theta_now(self):
-        if self._yaw_now is None or self._yaw is None:
+        if self._yaw_now is None or not self._psi_known:
             return wrap(self.x[S.TH])
         return wrap(self._yaw_now + self.x[S.PSI])
 
@@ -316,7 +336,14 @@ class Ekf(Filter):
             self._commands_until(t)
             # A camera pose captured inside this sample's interval: step exactly to its time.
             for t_c, z in buf.cameras_until(t):
-                if t_c > acc.t:
+                if t_c > acc.t and t - acc.t > s.imu_timeout:
+                    # Captured in a gap of the IMU (before its first sample, a blackout): this
+                    # sample is no measure of then, neither its acceleration nor its yaw.
+                    if acc.dt > 0:
+                        self._ekf_step(acc.t)
+                    self._predict(t_c - self.t, 0.0, 0.0)
+                    self.t = acc.t = t_c
+                elif t_c > acc.t:
                     acc.add(bx, by, yaw, t_c, s.imu_timeout)
                     self._ekf_step(t_c)
                 self._camera_update(z)
@@ -381,6 +408,7 @@ class Ekf(Filter):
         self.x[S.PY] = y + sn * self.r[0] + c * self.r[1]
         self.x[S.TH] = theta
         self.x[S.PSI] = wrap(theta - self._yaw) if self._yaw is not None else 0.0
+        self._psi_known = self._yaw is not None
         d = np.zeros(S.N)
         d[S.POS] = s.init_sigma_xy**2
         d[S.TH] = s.init_sigma_theta**2

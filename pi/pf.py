@@ -88,6 +88,14 @@ class ParticleFilter(Ekf):
         self.w[:] = 1.0 / self.n
         self._summarise()
 
+    def _align_psi(self, t, yaw):
+        """Each particle's IMU yaw offset from the first IMU yaw (rad) after a start without one."""
+        dt = max(0.0, t - self.t)
+        p = self.p
+        p[PPSI] = _wrap_arr(p[PTH] + self._cmd[2] * dt - yaw)
+        self._psi_known = True
+        self._summarise()
+
     def _summarise(self):
         """x (weighted mean, angles on the circle) and P (weighted covariance) of the particles."""
         p, w = self.p, self.w
