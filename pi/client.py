@@ -155,7 +155,10 @@ def pose_line(pose):
     sxy = math.sqrt(max(0.0, (cov[0][0] + cov[1][1]) / 2.0))
     sth = math.degrees(math.sqrt(max(0.0, cov[2][2])))
     fl = pose.get("flags") or {}
-    words = [w for k, w in (("degraded", "DEGRADED: camera silent"),
+    degraded = (
+        "DEGRADED: camera poses too late" if fl.get("camera_late") else "DEGRADED: no camera pose"
+    )
+    words = [w for k, w in (("degraded", degraded),
                             ("imu_blackout", "IMU BLACKOUT"), ("standstill", "standstill"))
              if fl.get(k)]  # fmt: skip
     if fl and not fl.get("initialized", True):
@@ -225,6 +228,21 @@ def status_lines(st, pose=None):
     out.append("filter: %d poses gated, %d re-initialisations, %d too old, %d bad inputs" % (
         flt.get("gated", 0), flt.get("reinits", 0), flt.get("too_old", 0),
         flt.get("bad_input", 0)))  # fmt: skip
+    if "gate_nis" in flt:
+        med = flt.get("recent_nis_median")
+        out.append("gate: NIS <= %.0f (chi-square, 3 dof); %.1f %% of all poses gated, %.1f %% of the "
+                   "last %d; their median NIS %s (2.4 when the filter's doubt is right); stamp "
+                   "jitter %.0f ms" % (flt["gate_nis"], 100.0 * flt.get("gated_share", 0.0),
+                   100.0 * flt.get("recent_gated_share", 0.0), flt.get("recent_poses", 0),
+                   "-" if med is None else "%.2f" % med, 1e3 * flt.get("stamp_sigma_s", 0.0)))  # fmt: skip
+    if "cam_delay_s" in flt:
+        out.append("camera delay: %.0f ms +- %.0f (%s); to keep it: [filter] %s" % (
+            1e3 * flt["cam_delay_s"], 1e3 * flt.get("cam_delay_sigma_s", 0.0),
+            "learnt" if flt.get("cam_delay_learning") else "fixed",
+            flt.get("cam_delay_config", "cam_delay = %.3f" % flt["cam_delay_s"])))  # fmt: skip
+    warn = st.get("health", {}).get("warnings", {})
+    if warn.get("camera_late"):
+        out.append("camera: " + warn["camera_late"])
     faults = st.get("faults", [])
     if faults:
         out.append("faults (latest last):")

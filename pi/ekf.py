@@ -26,6 +26,7 @@ the input buffers and IMU accumulator in pi/horizon.py, the output predictor in 
 here schedules them.
 """
 
+import copy
 import math
 
 import numpy as np
@@ -58,7 +59,31 @@ UNGATED = 1.0 / 3.0
 # (a stream delivered in order, without a frame clock): it carries the same lateness, so it is no
 # new evidence of a delay step (it is still fused).
 HELD_GAP = 0.25
+# The delay test's allowance per pose (sigma): the transients' model errors (a chassis that does
+# not follow its ramp exactly) move a right delay's score by up to ~0.5; a delay 20 ms wrong
+# scores ~1 per pose at 300 mm/s through 15 ms of stamp jitter.
+DELAY_TEST_K = 0.5
+# The shadow's learnt delay replaces the setting when they differ by more than this many of its
+# sigmas and at least DELAY_ADOPT_MIN (a right setting learnt from a ramp comes out up to ~13 ms
+# off, 2.6 sigma: the chassis' model errors at the transients); it is dropped, the setting
+# confirmed, once its sigma is below DELAY_CONFIRM.
+DELAY_ADOPT_SIGMAS = 3.0
+DELAY_ADOPT_MIN = 0.015  # s
+DELAY_CONFIRM = 0.004  # s
 GAP_EMA = 0.05  # weight of each new stamp gap in the usual gap's running mean
+# The stamps' jitter learnt from the innovations (stamp_learn): along the centre's velocity a pose
+# stamped dt off is off by speed x dt, so (e_along^2 - its predicted variance) / speed^2 is one
+# sample of the jitter's variance; its running mean over the poses of a robot moving faster than
+# STAMP_SPEED, each weighing STAMP_EMA (~50 poses: 2 s of driving at 30 Hz), clipped per pose at
+# STAMP_MAX^2 (an outlier is no jitter).
+NIS_RECENT = 100  # camera poses the status' recent gate figures are over
+LATE_KEPT = 64  # poses too late for the horizon kept for the health's numbers
+STAMP_SPEED = 100.0  # mm/s
+STAMP_EMA = 0.02
+STAMP_MAX = 0.2  # s
+STAMP_RHO = (
+    0.6  # largest lag-1 correlation counted: the variance grows at most (1 + r) / (1 - r) = 4x
+)
 EXCITE_LEVER = 100.0  # mm: a yaw acceleration (rad/s^2) counts as this many mm/s^2 per rad/s^2
 STEP_SLACK = 1e-9  # s: an EKF step is due when the accumulated time reaches 1/ekf_hz less this
 
@@ -97,6 +122,7 @@ class Ekf(Filter):
     """The default filter. s: pi.settings.filter_settings()."""
 
     name = "ekf"
+    LEARNS_DELAY = True  # the delay state is learnt (the particle filter's is not)
     _RING = 1024  # output predictor history (IMU samples); > horizon x IMU rate
 
     def __init__(self, s):
@@ -144,13 +170,32 @@ class Ekf(Filter):
         self.yaw_resets = 0
         self._cmd_change_t = -1e9  # last time the commanded twist changed fast (delay_excite)
         self._dstep = (0.0, 0.0)  # CUSUM sums of the delay's normalised updates (up, down)
+        self._dtest = (0.0, 0.0)  # CUSUM sums of the poses' delay scores while it is not learnt
+        self._delay_free = False  # the data showed the configured delay wrong: it is learnt
+        # A copy of this filter that learns the delay from the first pose on, beside it until its
+        # delay either shows the setting wrong (its state is adopted) or agrees with it.
+        self._shadow = None
+        self._shadow_done = False
+        self.delay_adopted = False  # the shadow's learnt delay was adopted
         self.delay_steps = 0  # delay steps declared (the doubt raised to delay_step_sigma)
         self._stamp = None  # newest camera stamp, arrival - age (s)
         self._gap = None  # running mean of the gap between camera stamps (s)
+        self._ts2 = s.cam_time_sigma**2  # running mean of the stamps' jitter variance (s^2)
+        self._ts_n = 0  # moving poses the jitter was learnt from
+        self._ts_c1 = 0.0  # running mean of the lag-1 product of the stamp errors (s^2)
+        self._ts_prev = None  # (time s, stamp error s) of the previous moving pose
+        self.time_sigma = s.cam_time_sigma  # s: the stamps' jitter in use (learnt or the setting)
+        self.nis = None  # normalised innovation squared of the newest camera pose (3 dof)
+        self.nis_log = []  # (capture time s, NIS, accepted) of camera poses since the last take
+        self._nis_recent = []  # (NIS, accepted) of the newest NIS_RECENT camera poses
+        self._late = []  # (arrival s, how much too late s) of the newest poses behind the horizon
 
     # ---- public inputs -----------------------------------------------------------------------
     def imu(self, t, ax, ay, yaw):
         """IMU sample at t (s): linear acceleration (m/s^2, IMU frame) and IMU yaw (rad)."""
+        if self._shadow is not None:
+            self._shadow.imu(t, ax, ay, yaw)
+            self._shadow.nis_log.clear()
         if not _finite(t, ax, ay, yaw) or (self._last_imu_t is not None and t <= self._last_imu_t):
             self.bad_input += 1
             return
@@ -188,6 +233,8 @@ class Ekf(Filter):
 
     def command(self, t, vx, vy, wz):
         """Twist the chassis is driving at t (body frame, mm/s, mm/s, rad/s), after its ramp."""
+        if self._shadow is not None:
+            self._shadow.command(t, vx, vy, wz)
         if not _finite(t, vx, vy, wz):
             self.bad_input += 1
             return
@@ -200,6 +247,38 @@ class Ekf(Filter):
 
         Returns False if it is not finite or too old to fuse; gating happens when it is fused.
         """
+        if self._shadow is not None:
+            self._shadow.camera(t_arrival, x, y, theta, age, sigma_xy, sigma_theta)
+            self._shadow.nis_log.clear()
+            self._judge_shadow()
+        ok = self._camera_in(t_arrival, x, y, theta, age, sigma_xy, sigma_theta)
+        if (self.initialized and self.s.delay_learn and self.LEARNS_DELAY and not self._delay_free
+                and self._shadow is None and not self._shadow_done):  # fmt: skip
+            self._shadow = copy.deepcopy(self)  # the same filter, learning the delay from now on
+            self._shadow._delay_free = True
+        return ok
+
+    def _judge_shadow(self):
+        """Adopt the shadow's state when its learnt delay shows the configured one wrong (off by
+        more than DELAY_ADOPT_SIGMAS of its doubt and DELAY_ADOPT_MIN); drop it once it agrees
+        with the setting to within DELAY_CONFIRM (s, 1-sigma)."""
+        sh = self._shadow
+        if not sh.initialized:
+            return
+        d, sd = sh.delay()
+        off = abs(d - self.s.cam_delay)
+        if off > max(DELAY_ADOPT_SIGMAS * sd, DELAY_ADOPT_MIN):
+            self._shadow = None
+            self.__dict__.update(
+                sh.__dict__
+            )  # its state, buffers and output: learnt from the start
+            self.delay_adopted = True
+        elif sd < DELAY_CONFIRM and off < DELAY_ADOPT_MIN:
+            self._shadow = None  # the setting is right: learning stays off (the delay test watches)
+            self._shadow_done = True
+
+    def _camera_in(self, t_arrival, x, y, theta, age, sigma_xy, sigma_theta):
+        """camera() of this filter alone (the shadow has had the pose)."""
         if not _finite(t_arrival, x, y, theta, age, sigma_xy, sigma_theta):
             self.bad_input += 1
             return False
@@ -224,6 +303,8 @@ class Ekf(Filter):
         if t_c < self.t - 0.5 / s.ekf_hz:
             # Behind the horizon: raise horizon_margin (or cam_delay) if this counts up.
             self.too_old += 1
+            self._late.append((t_arrival, self.t - t_c))
+            del self._late[:-LATE_KEPT]
             return False
         self._buf.add_camera(t_c, z)
         if self._imu_stale(t_arrival):
@@ -286,10 +367,16 @@ class Ekf(Filter):
 
     def flags(self):
         t = self._last_imu_t if self._last_imu_t is not None else (self.t or 0.0)
+        degraded = (
+            (not self.initialized)
+            or self._last_cam_t is None
+            or (t - self._last_cam_t) > self.s.cam_timeout + self.horizon
+        )
         return {
             "initialized": self.initialized,
-            "degraded": (not self.initialized) or self._last_cam_t is None
-            or (t - self._last_cam_t) > self.s.cam_timeout + self.horizon,
+            "degraded": degraded,
+            # Degraded though poses arrive: they come too late for the fusion horizon.
+            "camera_late": bool(degraded and self.initialized and self.late_status(t)),
             "imu_blackout": self._last_imu_t is None or self.t is None
             or (self.t - self._last_imu_t) > self.s.imu_timeout,
             "standstill": self.t is not None and self._standstill(self.t),
@@ -573,17 +660,16 @@ class Ekf(Filter):
         # error; standing still, there is nothing to learn from; at a constant twist a delay error
         # is a position lag, a bias or a yaw offset (learnt only near twist changes, unless still
         # doubted): the delay waits (frozen).
-        frozen = (
-            not self.s.delay_learn
-            or self.t - self._init_t < DELAY_SETTLE
-            or self._standstill(self.t)
-            or (
-                self.s.delay_excite > 0.0
-                and self.t - self._cmd_change_t > DELAY_EXCITE_S
-                and self.P[S.DLY, S.DLY] < (self.s.delay_step_sigma * UNGATED) ** 2
-            )
-        )
-        args = (self.r, (x, y, theta), sxy, sth, self.s.cam_time_sigma, d_used,
+        st = self.s
+        idle = (not st.delay_learn or self.t - self._init_t < DELAY_SETTLE
+                or self._standstill(self.t))  # fmt: skip
+        steady = st.delay_excite > 0.0 and self.t - self._cmd_change_t > DELAY_EXCITE_S
+        # The configured delay holds until the data show it wrong (the delay test below): a delay
+        # that is right costs nothing, the transients' model errors do not pull it away.
+        testing = st.delay_learn and not self._delay_free and not idle and not steady
+        frozen = (idle or not self._delay_free
+                  or (steady and self.P[S.DLY, S.DLY] < (st.delay_step_sigma * UNGATED) ** 2))  # fmt: skip
+        args = (self.r, (x, y, theta), sxy, sth, self.time_sigma, d_used,
                 float(self.x[S.DLY]) if frozen else None)  # fmt: skip
         inn, Sm, gain = self._innovation(M.camera_pose, args)
         try:
@@ -594,7 +680,12 @@ class Ekf(Filter):
             sign, logdet = np.linalg.slogdet(Sm)
             self.nll += 0.5 * (d2 + logdet) if sign > 0 else SINGULAR_NLL
             self.nll_count += 1
-        if not math.sqrt(max(d2, 0.0)) <= self.s.gate:
+            self._learn_stamps(inn, Sm, *M.centre_velocity(self.x, self.r))
+        ok = math.sqrt(max(d2, 0.0)) <= self.s.gate
+        self._note_nis(d2, ok)
+        if testing and ok:
+            self._delay_test(inn, Sm)
+        if not ok:
             self.rejected += 1
             self.rejected_in_row += 1
             if self.rejected_in_row == 1:
@@ -621,6 +712,92 @@ class Ekf(Filter):
         self._set_horizon()
         self._check()
         return True
+
+    def _note_nis(self, d2, accepted):
+        """Keep the camera pose's normalised innovation squared (3 dof) for the log and status."""
+        self.nis = d2
+        self.nis_log.append((self.t, d2, accepted))
+        del self.nis_log[:-256]
+        self._nis_recent.append((d2, accepted))
+        del self._nis_recent[:-NIS_RECENT]
+
+    def gate_status(self):
+        """The gate in numbers: chi-square threshold (3 dof), poses gated of all (share), and over
+        the newest NIS_RECENT poses the share gated and the median NIS (3 for a consistent filter:
+        its mean; the median of chi2(3) is 2.37)."""
+        total = self.accepted + self.rejected
+        rec = self._nis_recent
+        vals = sorted(v for v, _ok in rec)
+        return {"gate_nis": self.s.gate**2, "gated_share": self.rejected / total if total else 0.0,
+                "recent_poses": len(rec),
+                "recent_gated_share": sum(1 for _v, ok in rec if not ok) / len(rec) if rec else 0.0,
+                "recent_nis_median": vals[len(vals) // 2] if vals else None,
+                "stamp_sigma_s": self.time_sigma}  # fmt: skip
+
+    def late_status(self, now):
+        """(poses, median lateness s) of the camera poses that came too late for the horizon in the
+        last cam_timeout + horizon seconds before now (s), or None."""
+        win = self.s.cam_timeout + self.horizon
+        late = sorted(d for t, d in self._late if now - t <= win)
+        return (len(late), late[len(late) // 2]) if late else None
+
+    def take_nis(self):
+        """[(capture time s, NIS, accepted)] of the camera poses fused since the last call."""
+        out, self.nis_log = self.nis_log, []
+        return out
+
+    def _learn_stamps(self, y, Sm, vx, vy):
+        """One sample of the stamps' jitter from a camera innovation y (mm, mm, rad) with covariance
+        Sm, the centre moving at (vx, vy) mm/s: the along-track error less what the state's doubt
+        and the camera's sigma explain, over the speed squared (s^2)."""
+        s = self.s
+        v2 = vx * vx + vy * vy
+        if not s.stamp_learn or v2 < STAMP_SPEED * STAMP_SPEED:
+            return
+        v = math.sqrt(v2)
+        ux, uy = vx / v, vy / v
+        ts2 = self.time_sigma**2
+        # Sm holds diag((ts vx)^2, (ts vy)^2) of the jitter in use: take it out along u.
+        s0 = (ux * ux * Sm[0, 0] + 2.0 * ux * uy * Sm[0, 1] + uy * uy * Sm[1, 1]
+              - ts2 * (ux * ux * vx * vx + uy * uy * vy * vy))  # fmt: skip
+        e = ux * y[0] + uy * y[1]
+        q = min((e * e - s0) / v2, STAMP_MAX * STAMP_MAX)
+        self._ts_n += 1
+        w = max(STAMP_EMA, 1.0 / self._ts_n)
+        self._ts2 += w * (q - self._ts2)
+        prev, self._ts_prev = self._ts_prev, (self.t, e / v)
+        if prev is not None and self.t - prev[0] < 0.2:
+            # Lag-1 covariance of the stamp errors: poses held back together (in-order delivery)
+            # are late together, and correlated errors say less than their variance suggests.
+            c = min(max(prev[1] * e / v, -(STAMP_MAX**2)), STAMP_MAX**2)
+            self._ts_c1 += w * (c - self._ts_c1)
+        rho = min(max(self._ts_c1 / self._ts2, 0.0), STAMP_RHO) if self._ts2 > 0 else 0.0
+        ts2 = max(self._ts2, 0.0) * (1.0 + rho) / (1.0 - rho)
+        self.time_sigma = min(max(math.sqrt(ts2), s.cam_time_sigma), STAMP_MAX)
+
+    def _delay_test(self, y, Sm):
+        """Is the configured delay wrong? The pose's score for a delay error, z = h' S^-1 y /
+        sqrt(h' S^-1 h) with h = dh/d(delay) = -(v_centre, omega), is N(0, 1) when the delay is
+        right; a two-sided CUSUM of z (allowance DELAY_TEST_K, threshold delay_step_h) frees the
+        delay state, doubted by delay_sigma, once the poses agree that it is not."""
+        vx, vy = M.centre_velocity(self.x, self.r)
+        h = np.array([-vx, -vy, -float(self.x[S.OM])])
+        try:
+            w = np.linalg.solve(Sm, h)
+        except np.linalg.LinAlgError:
+            return
+        info = float(h @ w)
+        if info <= 1e-12:
+            return
+        z = float(w @ y) / math.sqrt(info)
+        up, down = self._dtest
+        up = max(0.0, up + z - DELAY_TEST_K)
+        down = max(0.0, down - z - DELAY_TEST_K)
+        self._dtest = (up, down)
+        if max(up, down) > self.s.delay_step_h:
+            self._delay_free = True
+            self._dtest = (0.0, 0.0)
+            self.P[S.DLY, S.DLY] = max(self.P[S.DLY, S.DLY], self.s.delay_sigma**2)
 
     def _delay_step(self, d0, p0):
         """Two-sided CUSUM of the delay's normalised updates (delay d0 s, variance p0 s^2 before

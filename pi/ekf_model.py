@@ -28,6 +28,13 @@ def lever(x, r):
     return c * r[0] - sn * r[1], sn * r[0] + c * r[1]
 
 
+def centre_velocity(x, r):
+    """Velocity (mm/s, table) of the robot centre at state x: v_imu - omega J R(theta) r."""
+    om = x[S.OM]
+    rx, ry = lever(x, r)
+    return x[S.VX] + om * ry, x[S.VY] - om * rx
+
+
 def centre(x, r):
     """Robot centre (mm, table) and yaw (rad) of state x."""
     c, s = math.cos(x[S.TH]), math.sin(x[S.TH])

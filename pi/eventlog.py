@@ -11,6 +11,9 @@ Format (the thesis' `time, event, d1, d2, d3`, with the columns we need):
     12.0311,CAMERA,600.5,601.2,0.0123,0.012,1.5,0.01   x, y (mm), theta (rad), age (s), sigmas
     12.0025,EKF,601.1,600.9,0.0121              estimate after the row above it: x, y, theta
     12.0311,DELAY,0.2312,0.0041                 camera delay learnt after the pose above (s, 1-sigma s)
+    12.2650,NIS,12.0311,1.87,1                  a camera pose fused at the horizon: its capture
+                                                time (s), normalised innovation squared (3 dof),
+                                                1 accepted / 0 gated
 
 Logs written before the camera pose had one name call its rows GPS; they read the same.
 Floats are written with repr(), which reads back to the same double, so a replay of the inputs
@@ -25,7 +28,7 @@ import time
 
 HEADER = "# holonomic-loc event log v1"
 COLUMNS = "time,event,d1,d2,d3,d4,d5,d6"
-INPUT_WIDTH = {"IMU": 3, "CMD": 3, "CAMERA": 6, "GPS": 6, "EKF": 3, "DELAY": 2}
+INPUT_WIDTH = {"IMU": 3, "CMD": 3, "CAMERA": 6, "GPS": 6, "EKF": 3, "DELAY": 2, "NIS": 3}
 # Log event -> input kind of pi.runner (GPS: the camera pose's name in old logs).
 KIND = {"IMU": "imu", "CMD": "cmd", "CAMERA": "camera", "GPS": "camera"}
 
@@ -66,6 +69,10 @@ class EventLog:
     def delay(self, t, d, sigma):
         self._row(t, "DELAY", (d, sigma))
 
+    def nis(self, t, t_capture, nis, accepted):
+        """A camera pose fused at t (s): its capture time (s), NIS (3 dof) and 1/0 accepted/gated."""
+        self._row(t, "NIS", (t_capture, min(nis, 1e12), 1 if accepted else 0))
+
     def ekf(self, t, x, y, theta):
         self._row(t, "EKF", (x, y, theta))
 
@@ -88,6 +95,7 @@ class Log:
         self.inputs = []
         self.estimates = []
         self.delays = []  # (t, camera delay s, 1-sigma s) learnt online (DELAY rows)
+        self.nis = []  # (t, capture time s, NIS, 1 accepted / 0 gated) of fused poses (NIS rows)
         self.problems = []  # (line number, reason)
         self.cut = False  # the last line has no newline: the writer was stopped mid-row
 
@@ -141,6 +149,8 @@ def read_log(path):
                 log.estimates.append(tuple(vals))
             elif kind == "DELAY":
                 log.delays.append(tuple(vals))
+            elif kind == "NIS":
+                log.nis.append(tuple(vals))
             else:
                 log.inputs.append((t, KIND[kind], (t,) + tuple(vals[1:])))
     return log

@@ -4,7 +4,8 @@ summary every health_s, and the same conditions in status replies (host).
 Conditions (a name -> the text of the warning):
     imu_silent      no IMU sample for imu_lost_s (the robot is held, poses are imu_stale)
     imu_rate_low    fewer than imu_warn_hz IMU samples in the last second
-    camera_silent   no accepted pose of our marker for camera_warn_s
+    camera_silent   no accepted pose of our marker for camera_warn_s (nothing arrives)
+    camera_late     poses arrive but too late for the fusion horizon (the numbers and the fix)
     <port>_down     the serial port of a board is closed (missing, unplugged)
     <port>_foreign  a board speaks another protocol version (its data is refused)
 """
@@ -42,6 +43,10 @@ class Health:
         ) > s.camera_warn_s:
             c["camera_silent"] = "no camera pose of marker %d for %s" % (
                 s.marker_id, _age(cam_age, now - self.t0))  # fmt: skip
+        else:
+            late = sup.camera_late(now) if hasattr(sup, "camera_late") else None
+            if late:
+                c["camera_late"] = late
         for port in sup.ports():
             if not port.up:
                 c[port.name + "_down"] = "%s link down (%s)" % (port.name, port.path)
@@ -101,9 +106,10 @@ class Health:
         d = sup.delay_status() if hasattr(sup, "delay_status") else {}
         if not d:
             return ""
-        return ", camera delay %.0f ms +- %.0f (%s)" % (
+        return ", camera delay %.0f ms +- %.0f (%s%s)" % (
             d["cam_delay_s"] * 1e3, d["cam_delay_sigma_s"] * 1e3,
-            "learnt" if d["cam_delay_learning"] else "fixed")  # fmt: skip
+            "learnt" if d["cam_delay_learning"] else "fixed",
+            "; config: [filter] " + d["cam_delay_config"] if d["cam_delay_learning"] else "")  # fmt: skip
 
 
 def _age(age, since_start):

@@ -216,6 +216,7 @@ class Publisher:
             "sigma_theta_deg": math.degrees(math.sqrt(max(0.0, float(cov[2][2])))),
             "accepted": getattr(f, "accepted", 0),
             "gated": getattr(f, "rejected", 0),
+            "nis": float(min(getattr(f, "nis", None) or 0.0, 1e6)),
             "reinits": getattr(f, "reinits", 0),
             "imu_hz": float(len(self._imu_times)),
             "camera_hz": float(len(self._cam_times)),

@@ -179,6 +179,10 @@ class Tee:
         """The learnt camera delay (s) and its 1-sigma (CSV only: the MCAP has it as a time series)."""
         self._each("delay", t, d, sigma)
 
+    def nis(self, t, t_capture, nis, accepted):
+        """A fused camera pose's NIS (CSV only: the MCAP has it as a time series)."""
+        self._each("nis", t, t_capture, nis, accepted)
+
     def flush(self):
         self._each("flush")
 

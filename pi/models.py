@@ -48,7 +48,8 @@ _TABLE = (
               "imu_yaw_noise": (1e-4, 0.1, True),
           },
           tune_default=("cam_delay", "accel_noise", "cam_sigma_scale", "cam_time_sigma"),
-          tune_fixed={"gate": 100.0, "reinit_after": 1000, "delay_learn": 0}),
+          tune_fixed={"gate": 100.0, "reinit_after": 1000, "delay_learn": 0,
+                      "stamp_learn": 0}),
     Model("ekf_thesis", ThesisEkf, "thesis", THESIS,
           tunable={
               "q_pos": (1e-4, 1e3, True),

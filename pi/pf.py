@@ -25,6 +25,7 @@ import math
 
 import numpy as np
 
+from pi import ekf_model as M
 from pi import state as S
 from pi.ekf import MAX_STEP, Ekf
 
@@ -50,6 +51,7 @@ class ParticleFilter(Ekf):
     """Particle filter. s: the [filter] settings and the [pf] ones (pi.models.settings_for('pf'))."""
 
     name = "pf"
+    LEARNS_DELAY = False
 
     def __init__(self, s):
         super().__init__(s)
@@ -61,6 +63,37 @@ class ParticleFilter(Ekf):
         self.resamples = 0
         self.injections = 0
         self._bias = [0.0, 0.0]  # mm/s^2, body frame: learned at standstill, not a particle state
+        # The camera delay: the particles carry none, an EKF beside them learns it (delay_learn)
+        # and the poses are stamped with its delay (its CPU is ~1/10 of the cloud's).
+        self.timing = Ekf(s) if s.delay_learn else None
+
+    # ---- the camera delay, from the EKF beside the cloud ------------------------------------------
+    def imu(self, t, ax, ay, yaw):
+        if self.timing is not None:
+            self.timing.imu(t, ax, ay, yaw)
+            self.timing.nis_log.clear()
+        super().imu(t, ax, ay, yaw)
+
+    def command(self, t, vx, vy, wz):
+        if self.timing is not None:
+            self.timing.command(t, vx, vy, wz)
+        super().command(t, vx, vy, wz)
+
+    def camera(self, t_arrival, x, y, theta, age, sigma_xy, sigma_theta):
+        if self.timing is not None:
+            self.timing.camera(t_arrival, x, y, theta, age, sigma_xy, sigma_theta)
+            self.timing.nis_log.clear()
+            if self.initialized:
+                self._set_horizon()  # the delay it learnt: poses stamped with it reach the horizon
+            if self.s.stamp_learn:
+                self.time_sigma = self.timing.time_sigma  # its stamp jitter: it models the lag
+        return super().camera(t_arrival, x, y, theta, age, sigma_xy, sigma_theta)
+
+    def delay(self):
+        """(camera delay s, 1-sigma s): the EKF beside the cloud's (the setting until it learns)."""
+        if self.timing is None:
+            return self.s.cam_delay, 0.0
+        return self.timing.delay()
 
     # ---- the cloud -----------------------------------------------------------------------------
     def _draw(self, idx, x, y, theta, sxy, sth, vx, vy):
@@ -110,6 +143,7 @@ class ParticleFilter(Ekf):
         x[list(_ROWS)] = m
         x[S.OM] = self._cmd[2]
         x[S.BX], x[S.BY] = self._bias
+        x[S.DLY] = self.delay()[0]  # the particles carry no delay: the EKF beside them learns it
         P = np.eye(S.N) * 1e-6
         P[np.ix_(_ROWS, _ROWS)] = C + np.eye(6) * 1e-9
         P[S.OM, S.OM] = self.s.slip_omega**2
@@ -186,7 +220,7 @@ class ParticleFilter(Ekf):
         th = p[PTH]
         c, sn = np.cos(th), np.sin(th)
         rx, ry = self.r
-        ts = self.s.cam_time_sigma
+        ts = self.time_sigma
         wz = self._cmd[2]
         vx = p[PVX] + wz * ry  # the centre's velocity: v_imu - om J r
         vy = p[PVY] - wz * rx
@@ -200,12 +234,21 @@ class ParticleFilter(Ekf):
         x, y, theta, sxy, sth = z[:5]  # (the delay the scheduler used: the PF learns none)
         s = self.s
         d2 = self._d2(x, y, theta, sxy, sth)
+        inn, Sm = self._summary_innovation(x, y, theta, sxy, sth)
+        try:
+            nis = float(inn @ np.linalg.solve(Sm, inn))
+        except np.linalg.LinAlgError:
+            nis = float("inf")
+        if math.isfinite(nis) and self.timing is None:
+            self._learn_stamps(inn, Sm, *M.centre_velocity(self.x, self.r))
         lw = np.log(np.maximum(self.w, 1e-300)) - 0.5 * d2
         top = float(lw.max())
         log_q = top + math.log(float(np.exp(lw - top).sum()))  # log sum w_i exp(-d2_i / 2)
         self.nll += -log_q + math.log(sxy * sxy * sth)  # up to a constant (pi.tune's criterion)
         self.nll_count += 1
-        if log_q < -0.5 * s.collapse_sigma**2:  # no particle mass near the pose
+        explained = log_q >= -0.5 * s.collapse_sigma**2
+        self._note_nis(nis, explained)
+        if not explained:  # no particle mass near the pose
             self.rejected += 1
             self.rejected_in_row += 1
             if self.rejected_in_row >= s.inject_after:
@@ -228,7 +271,14 @@ class ParticleFilter(Ekf):
             self.resamples += 1
         self._summarise()
         self._check()
+        self._set_horizon()
         return True
+
+    def _summary_innovation(self, x, y, theta, sxy, sth):
+        """(residual (mm, mm, rad), its covariance) of a camera pose against the cloud's mean and
+        covariance (pi/ekf_model.camera_pose at the summary state, no lag term)."""
+        inn, H, R = M.camera_pose(self.x, self.r, (x, y, theta), sxy, sth, self.time_sigma)
+        return inn, H @ self.P @ H.T + R
 
     def _inject(self, x, y, theta, sxy, sth):
         """Re-draw inject_frac of the particles around the camera pose (the cloud lost the robot)."""

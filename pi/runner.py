@@ -21,6 +21,7 @@ def feed(filt, kind, row, log=None):
         filt.imu(row[0], row[1], row[2], row[3])
         if log is not None:
             log.imu(row[0], row[1], row[2], row[3])
+        _log_nis(filt, row[0], log)
         if getattr(filt, "initialized", True):
             pose = filt.pose()
             if log is not None:
@@ -38,7 +39,18 @@ def feed(filt, kind, row, log=None):
                 log.delay(row[0], *filt.delay())
     else:
         raise UnknownKind("unknown input kind %r (one of %s)" % (kind, ", ".join(KINDS)))
+    _log_nis(filt, row[0], log)
     return None
+
+
+def _log_nis(filt, t, log):
+    """The camera poses the filter fused at its horizon since the last input (NIS rows)."""
+    take = getattr(filt, "take_nis", None)
+    if take is None:
+        return
+    for t_c, nis, ok in take():
+        if log is not None:
+            log.nis(t, t_c, nis, ok)
 
 
 def run(filt, stream, on_output=None, log=None, refused=None):

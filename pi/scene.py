@@ -37,6 +37,11 @@ DIAGNOSTICS = (
     ("sigma_theta_deg", "deg", "1-sigma of the estimate, yaw"),
     ("accepted", "poses", "camera poses fused"),
     ("gated", "poses", "camera poses rejected by the gate"),
+    (
+        "nis",
+        "",
+        "normalised innovation squared of the newest camera pose (3 dof; gated above gate^2)",
+    ),
     ("reinits", "", "re-initialisations of the filter"),
     ("imu_hz", "Hz", "IMU samples per second, last second"),
     ("camera_hz", "Hz", "camera poses per second, last second"),

@@ -262,6 +262,8 @@ class Supervisor:
         if pose is not None:
             self.pose = pose
             self._publish(now)
+        elif not getattr(self.filter, "initialized", True):
+            self.pose = None  # it lost its numbers: nothing is published until it starts again
 
     def _udp(self, now):
         for _ in range(UDP_PER_TURN):
@@ -300,7 +302,26 @@ class Supervisor:
         d, sd = f.delay()
         learn = bool(getattr(f.s, "delay_learn", 0))
         return {"cam_delay_s": d, "cam_delay_sigma_s": sd, "cam_delay_learning": learn,
-                "cam_delay_setting_s": f.s.cam_delay, "horizon_s": f.horizon}  # fmt: skip
+                "cam_delay_setting_s": f.s.cam_delay, "horizon_s": f.horizon,
+                # What to write back to the config: [filter] cam_delay = the delay learnt.
+                "cam_delay_config": "cam_delay = %.3f" % d}  # fmt: skip
+
+    def camera_late(self, now):
+        """Why camera poses that arrive are not fused, in words with the numbers and the fix (they
+        come too late for the fusion horizon), or None."""
+        f = self.filter
+        late = f.late_status(now) if hasattr(f, "late_status") else None
+        if not late:
+            return None
+        n, by = late
+        d = f.delay()[0]
+        text = "camera poses arrive %.0f ms later than the horizon allows (%d in the last %.1f s): " % (
+            by * 1e3, n, f.s.cam_timeout + f.horizon)  # fmt: skip
+        if not f.s.delay_learn:
+            return text + "raise cam_delay (%.0f ms; these poses need about %.0f) or turn delay " \
+                "learning on (delay_learn = 1)" % (d * 1e3, (d + by) * 1e3)  # fmt: skip
+        return text + "raise delay_max (%.0f ms) or horizon_margin (%.0f ms)" % (
+            f.s.delay_max * 1e3, f.s.horizon_margin * 1e3)  # fmt: skip
 
     def imu_age(self, now):
         """s since the newest IMU sample, None before the first."""
@@ -480,6 +501,7 @@ class Supervisor:
             return {
                 "ok": True,
                 "pose": None,
+                "initialized": False,
                 "note": "no estimate yet (waiting for IMU and camera)",
                 **ages,
             }
@@ -519,6 +541,8 @@ class Supervisor:
             "filter": {"model": self.s.model, "gated": getattr(f, "rejected", 0),
                        "reinits": getattr(f, "reinits", 0), "too_old": getattr(f, "too_old", 0),
                        "bad_input": getattr(f, "bad_input", 0),
+                       "accepted": getattr(f, "accepted", 0),
+                       **(f.gate_status() if hasattr(f, "gate_status") else {}),
                        **self.delay_status()},
             "imu_samples": self.counters["imu"],
             "boards": {k: api.names(k, v) if isinstance(v, dict) else v
@@ -555,6 +579,9 @@ class Supervisor:
             return "lost pose (IMU silent)"
         flags = self.pose[5]
         if flags.get("degraded"):
+            late = self.camera_late(now)
+            if late:
+                return "lost pose (degraded: %s)" % late
             return "lost pose (degraded: no camera pose for too long)"
         return None
 

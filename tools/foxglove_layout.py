@@ -22,6 +22,7 @@ PLOTS = (
      ("residual_x_mm", "residual_y_mm", "residual_theta_deg")),
     ("Plot!sigma", "Estimate 1-sigma (mm, deg)", ("sigma_x_mm", "sigma_y_mm", "sigma_theta_deg")),
     ("Plot!gating", "Camera poses fused / gated, re-inits", ("accepted", "gated", "reinits")),
+    ("Plot!nis", "Camera NIS (chi-square, 3 dof; gated above gate^2)", ("nis",)),
     ("Plot!delay", "Camera delay and age (ms)", ("camera_delay_ms", "camera_age_ms")),
     ("Plot!rates", "IMU and camera rates (Hz)", ("imu_hz", "camera_hz")),
     ("Plot!links", "Links: up, bad and lost frames", ("chassis_up", "lift_up", "bad_frames",
