@@ -238,7 +238,7 @@ def status_lines(st, pose=None):
     if "cam_delay_s" in flt:
         out.append("camera delay: %.0f ms +- %.0f (%s); to keep it: [filter] %s" % (
             1e3 * flt["cam_delay_s"], 1e3 * flt.get("cam_delay_sigma_s", 0.0),
-            "learnt" if flt.get("cam_delay_learning") else "fixed",
+            flt.get("cam_delay_state", "learnt" if flt.get("cam_delay_learning") else "fixed"),
             flt.get("cam_delay_config", "cam_delay = %.3f" % flt["cam_delay_s"])))  # fmt: skip
     warn = st.get("health", {}).get("warnings", {})
     if warn.get("camera_late"):

@@ -76,6 +76,11 @@ GAP_EMA = 0.05  # weight of each new stamp gap in the usual gap's running mean
 # sample of the jitter's variance; its running mean over the poses of a robot moving faster than
 # STAMP_SPEED, each weighing STAMP_EMA (~50 poses: 2 s of driving at 30 Hz), clipped per pose at
 # STAMP_MAX^2 (an outlier is no jitter).
+# The horizon's margin follows the datagrams' ages: their recent peak (decaying in AGE_TAU) plus
+# AGE_SLACK (one EKF step and some), at least horizon_margin and at most MARGIN_MAX.
+AGE_TAU = 10.0  # s
+AGE_SLACK = 0.015  # s
+MARGIN_MAX = 0.3  # s
 NIS_RECENT = 100  # camera poses the status' recent gate figures are over
 LATE_KEPT = 64  # poses too late for the horizon kept for the health's numbers
 STAMP_SPEED = 100.0  # mm/s
@@ -189,6 +194,8 @@ class Ekf(Filter):
         self.nis_log = []  # (capture time s, NIS, accepted) of camera poses since the last take
         self._nis_recent = []  # (NIS, accepted) of the newest NIS_RECENT camera poses
         self._late = []  # (arrival s, how much too late s) of the newest poses behind the horizon
+        self._age_peak = 0.0  # recent peak of the datagrams' age (s), decaying with AGE_TAU
+        self._age_t = None  # arrival of the pose that last updated it (s)
 
     # ---- public inputs -----------------------------------------------------------------------
     def imu(self, t, ax, ay, yaw):
@@ -283,6 +290,11 @@ class Ekf(Filter):
             self.bad_input += 1
             return False
         s = self.s
+        if self._age_t is not None and t_arrival > self._age_t:
+            self._age_peak *= math.exp(-(t_arrival - self._age_t) / AGE_TAU)
+        self._age_peak, self._age_t = max(self._age_peak, age), t_arrival
+        if self.initialized:
+            self._set_horizon()
         d = self.delay()[0]  # stamped with the delay learnt so far; its state corrects the rest
         t_c = t_arrival - age - d
         z = (x, y, theta, max(sigma_xy * s.cam_sigma_scale, s.cam_sigma_min),
@@ -301,9 +313,9 @@ class Ekf(Filter):
                 self._advance(self._last_imu_t - self.horizon)
             return True
         if t_c < self.t - 0.5 / s.ekf_hz:
-            # Behind the horizon: raise horizon_margin (or cam_delay) if this counts up.
+            # Behind the horizon (an age beyond the recent peak's margin, or one above MARGIN_MAX).
             self.too_old += 1
-            self._late.append((t_arrival, self.t - t_c))
+            self._late.append((t_arrival, self.t - t_c, age))
             del self._late[:-LATE_KEPT]
             return False
         self._buf.add_camera(t_c, z)
@@ -333,14 +345,29 @@ class Ekf(Filter):
             return float(self.x[S.DLY]), math.sqrt(max(0.0, float(self.P[S.DLY, S.DLY])))
         return self._dly[0], math.sqrt(self._dly[1])
 
+    def delay_state(self):
+        """In words: 'fixed' (not learnt), 'checking' (the setting held while a shadow learns),
+        'confirmed' (the shadow agreed with the setting) or 'learnt' (the delay state is free)."""
+        if not self.s.delay_learn:
+            return "fixed"
+        if self._delay_free:
+            return "learnt"
+        return "checking" if not self._shadow_done else "confirmed"
+
     def _set_horizon(self):
         """Horizon (s) = the delay in use (at most delay_max) + horizon_margin: poses are stamped
         with the delay in use, so they reach the horizon in time whatever the true delay is (the
         delay state's lag term accounts for the difference)."""
         s = self.s
-        self.horizon = min(s.delay_max, max(self.delay()[0], 0.0)) + s.horizon_margin
+        self.horizon = min(s.delay_max, max(self.delay()[0], 0.0)) + self.margin()
         if not s.delay_learn:
-            self.horizon = s.cam_delay + s.horizon_margin
+            self.horizon = s.cam_delay + self.margin()
+
+    def margin(self):
+        """The horizon's room for the datagrams' age (s): horizon_margin, or more when the poses'
+        recent peak age needs it (a frame clock's ages carry each frame's lateness), so a pose
+        stamped arrival - age - delay reaches the horizon in time; at most MARGIN_MAX."""
+        return max(self.s.horizon_margin, min(self._age_peak + AGE_SLACK, MARGIN_MAX))
 
     def centre(self, x=None):
         """Robot centre (mm, table) and yaw of a state vector."""
@@ -735,11 +762,14 @@ class Ekf(Filter):
                 "stamp_sigma_s": self.time_sigma}  # fmt: skip
 
     def late_status(self, now):
-        """(poses, median lateness s) of the camera poses that came too late for the horizon in the
-        last cam_timeout + horizon seconds before now (s), or None."""
+        """(poses, median lateness s, median age s) of the camera poses that came too late for the
+        horizon in the last cam_timeout + horizon seconds before now (s), or None."""
         win = self.s.cam_timeout + self.horizon
-        late = sorted(d for t, d in self._late if now - t <= win)
-        return (len(late), late[len(late) // 2]) if late else None
+        rec = [(d, a) for t, d, a in self._late if now - t <= win]
+        if not rec:
+            return None
+        late, ages = sorted(d for d, _a in rec), sorted(a for _d, a in rec)
+        return len(rec), late[len(late) // 2], ages[len(ages) // 2]
 
     def take_nis(self):
         """[(capture time s, NIS, accepted)] of the camera poses fused since the last call."""

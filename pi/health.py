@@ -108,7 +108,7 @@ class Health:
             return ""
         return ", camera delay %.0f ms +- %.0f (%s%s)" % (
             d["cam_delay_s"] * 1e3, d["cam_delay_sigma_s"] * 1e3,
-            "learnt" if d["cam_delay_learning"] else "fixed",
+            d.get("cam_delay_state", "learnt" if d["cam_delay_learning"] else "fixed"),
             "; config: [filter] " + d["cam_delay_config"] if d["cam_delay_learning"] else "")  # fmt: skip
 
 

@@ -89,6 +89,10 @@ class ParticleFilter(Ekf):
                 self.time_sigma = self.timing.time_sigma  # its stamp jitter: it models the lag
         return super().camera(t_arrival, x, y, theta, age, sigma_xy, sigma_theta)
 
+    def delay_state(self):
+        """The EKF beside the cloud's (pi.ekf.Ekf.delay_state)."""
+        return "fixed" if self.timing is None else self.timing.delay_state()
+
     def delay(self):
         """(camera delay s, 1-sigma s): the EKF beside the cloud's (the setting until it learns)."""
         if self.timing is None:

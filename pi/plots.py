@@ -7,8 +7,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 TABLE_MM = (3000.0, 2000.0)
-COLORS = {"truth": "k", "ekf": "tab:blue", "ekf_thesis": "tab:red", "vision_only": "tab:green",
-          "imu_only": "tab:orange", "camera": "tab:green", "logged": "k", "replayed": "tab:blue"}  # fmt: skip
+# Every estimator (pi.models.MODELS) in a colour of its own, none shared with the camera's poses,
+# the truth or the motion targets (tab:purple).
+COLORS = {"truth": "k", "ekf": "tab:blue", "ukf": "tab:brown", "pf": "tab:pink",
+          "ekf_thesis": "tab:red", "vision_only": "tab:olive", "imu_only": "tab:orange",
+          "camera": "tab:green", "logged": "k", "replayed": "tab:blue"}  # fmt: skip
 
 
 def trajectory_plot(

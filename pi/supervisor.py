@@ -301,8 +301,10 @@ class Supervisor:
             return {}
         d, sd = f.delay()
         learn = bool(getattr(f.s, "delay_learn", 0))
+        state = getattr(f, "delay_state", lambda: "fixed")()
         return {"cam_delay_s": d, "cam_delay_sigma_s": sd, "cam_delay_learning": learn,
-                "cam_delay_setting_s": f.s.cam_delay, "horizon_s": f.horizon,
+                "cam_delay_state": state, "cam_delay_setting_s": f.s.cam_delay,
+                "horizon_s": f.horizon, "horizon_margin_s": getattr(f, "margin", lambda: 0.0)(),
                 # What to write back to the config: [filter] cam_delay = the delay learnt.
                 "cam_delay_config": "cam_delay = %.3f" % d}  # fmt: skip
 
@@ -313,15 +315,14 @@ class Supervisor:
         late = f.late_status(now) if hasattr(f, "late_status") else None
         if not late:
             return None
-        n, by = late
-        d = f.delay()[0]
-        text = "camera poses arrive %.0f ms later than the horizon allows (%d in the last %.1f s): " % (
-            by * 1e3, n, f.s.cam_timeout + f.horizon)  # fmt: skip
-        if not f.s.delay_learn:
-            return text + "raise cam_delay (%.0f ms; these poses need about %.0f) or turn delay " \
-                "learning on (delay_learn = 1)" % (d * 1e3, (d + by) * 1e3)  # fmt: skip
-        return text + "raise delay_max (%.0f ms) or horizon_margin (%.0f ms)" % (
-            f.s.delay_max * 1e3, f.s.horizon_margin * 1e3)  # fmt: skip
+        n, by, age = late
+        # A pose is stamped arrival - age - delay and the horizon is delay + margin behind the
+        # newest IMU sample: it is late when its age exceeds the margin (the delay cancels).
+        return ("camera poses arrive %.0f ms later than the horizon allows (%d in the last %.1f s; "
+                "their age %.0f ms, the horizon's margin %.0f ms): raise horizon_margin to %.3f, "
+                "or shorten the vision server's processing" % (
+                    by * 1e3, n, f.s.cam_timeout + f.horizon, age * 1e3, f.margin() * 1e3,
+                    f.margin() + by + 0.02))  # fmt: skip
 
     def imu_age(self, now):
         """s since the newest IMU sample, None before the first."""
