@@ -176,7 +176,7 @@ class Ekf(Filter):
         self._cmd_change_t = -1e9  # last time the commanded twist changed fast (delay_excite)
         self._dstep = (0.0, 0.0)  # CUSUM sums of the delay's normalised updates (up, down)
         self._dtest = (0.0, 0.0)  # CUSUM sums of the poses' delay scores while it is not learnt
-        self._delay_free = False  # the data showed the configured delay wrong: it is learnt
+        self._delay_free = not s.delay_hold  # the delay state is learnt (the setting shown wrong)
         # A copy of this filter that learns the delay from the first pose on, beside it until its
         # delay either shows the setting wrong (its state is adopted) or agrees with it.
         self._shadow = None

@@ -24,6 +24,7 @@ FILTER = (
     ("imu_yaw_noise", 0.003, 1e-5, 1.0, "rad", "1-sigma IMU yaw"),
     ("cam_delay", 0.200, 0.0, 1.0, "s", "capture to arrival, less the age (a phone: 0.165-0.27)"),
     ("delay_learn", 1, 0, 1, "0/1", "1: learn the camera delay online (a filter state), from cam_delay"),
+    ("delay_hold", 1, 0, 1, "0/1", "1: cam_delay holds until the poses show it wrong; 0: learnt at once"),
     ("delay_sigma", 0.08, 0.001, 0.5, "s", "1-sigma doubt of cam_delay at the start (delay_learn)"),
     ("delay_walk", 0.001, 0.0, 0.1, "s/sqrt(s)", "random walk of the delay (slow drift; steps: delay_step_h)"),
     ("delay_step_h", 5.0, 0.0, 1000.0, "sigma", "delay step declared: CUSUM of its updates (0: never)"),

@@ -90,7 +90,7 @@ def test_a_constant_twist_teaches_nothing_about_the_delay():
     segs = [Segment(t=1.0), Segment(300, 100, math.radians(60), 1.0),
             Segment(300, 100, math.radians(60), 5.0)]  # fmt: skip
     d = generate(segs, seed=4, cam_delay=0.2)
-    s = {"cam_delay": 0.2, "delay_learn": 1, "delay_sigma": 0.005}
+    s = {"cam_delay": 0.2, "delay_learn": 1, "delay_sigma": 0.005, "delay_hold": 0}
     wander = {}
     for excite in (200.0, 0.0):
         f = Ekf(filter_settings(dict(s, delay_excite=excite)))
