@@ -121,7 +121,9 @@ class ParticleFilter(Ekf):
     def _initialize(self, t, x, y, theta):
         super()._initialize(t, x, y, theta)
         s = self.s
-        self._draw(np.arange(self.n), x, y, theta, s.init_sigma_xy, s.init_sigma_theta, 0.0, 0.0)
+        # The velocity is the EKF's start: the commanded twist at t (zero standing still).
+        self._draw(np.arange(self.n), x, y, theta, s.init_sigma_xy, s.init_sigma_theta,
+                   float(self.x[S.VX]), float(self.x[S.VY]))  # fmt: skip
         self.w[:] = 1.0 / self.n
         self._summarise()
 

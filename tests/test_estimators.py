@@ -18,6 +18,7 @@ from sim.trajectory import Segment, events, generate
 COMPLEX = [Segment(t=0.5), Segment(0, 0, 2.0, 1.6), Segment(350, 0, 0, 2.0), Segment(0, 300, 0, 2.0),
            Segment(0, 0, -3.0, 2.1), Segment(-250, -200, 0, 2.0), Segment(t=1.0)]  # fmt: skip
 FORWARD = [Segment(t=1.0), Segment(400, 0, 0, 4.475), Segment(t=2.0)]  # the thesis' 1790 mm
+KNOWN = {"cam_delay": 0.15}  # the generator's camera delay (the default, 0.2, is a phone's)
 
 
 def _rmse(name, d, overrides=None):
@@ -51,8 +52,8 @@ def test_the_models_table_lists_them_with_their_sections():
 @pytest.mark.parametrize("path,seed", [(COMPLEX, 1), (FORWARD, 4)])
 def test_the_ukf_is_within_10_percent_of_the_ekf_and_both_beat_the_thesis(path, seed):
     d = generate(path, seed=seed)
-    ekf, _f, _e = _rmse("ekf", d)
-    ukf, f, _e = _rmse("ukf", d)
+    ekf, _f, _e = _rmse("ekf", d, KNOWN)
+    ukf, f, _e = _rmse("ukf", d, KNOWN)
     thesis, _f, _e = _rmse("ekf_thesis", d)
     assert abs(ukf - ekf) < 0.1 * ekf, (ukf, ekf)
     assert ukf < 0.2 * thesis
