@@ -237,7 +237,7 @@ class ParticleFilter(Ekf):
                 + et * et / (sth * sth + (ts * wz) ** 2))  # fmt: skip
 
     def _camera_update(self, z):
-        x, y, theta, sxy, sth = z[:5]  # (the delay the scheduler used: the PF learns none)
+        x, y, theta, sxy, sth = z[:5]  # (stamped with the delay of the EKF beside the cloud)
         s = self.s
         d2 = self._d2(x, y, theta, sxy, sth)
         inn, Sm = self._summary_innovation(x, y, theta, sxy, sth)
