@@ -81,6 +81,7 @@ GAP_EMA = 0.05  # weight of each new stamp gap in the usual gap's running mean
 AGE_TAU = 10.0  # s
 AGE_SLACK = 0.015  # s
 MARGIN_MAX = 0.3  # s
+NIS_CAP = 1e12  # the NIS kept for a pose whose innovation covariance was singular
 NIS_RECENT = 100  # camera poses the status' recent gate figures are over
 LATE_KEPT = 64  # poses too late for the horizon kept for the health's numbers
 STAMP_SPEED = 100.0  # mm/s
@@ -742,6 +743,7 @@ class Ekf(Filter):
 
     def _note_nis(self, d2, accepted):
         """Keep the camera pose's normalised innovation squared (3 dof) for the log and status."""
+        d2 = d2 if math.isfinite(d2) else NIS_CAP  # a singular S: JSON and the log take no inf
         self.nis = d2
         self.nis_log.append((self.t, d2, accepted))
         del self.nis_log[:-256]
