@@ -69,7 +69,7 @@ DELAY_TEST_K = 0.5
 # confirmed, once its sigma is below DELAY_CONFIRM.
 DELAY_ADOPT_SIGMAS = 3.0
 DELAY_ADOPT_MIN = 0.015  # s
-DELAY_CONFIRM = 0.004  # s
+DELAY_CONFIRM = 0.006  # s
 GAP_EMA = 0.05  # weight of each new stamp gap in the usual gap's running mean
 # The stamps' jitter learnt from the innovations (stamp_learn): along the centre's velocity a pose
 # stamped dt off is off by speed x dt, so (e_along^2 - its predicted variance) / speed^2 is one
