@@ -4,7 +4,8 @@ summary every health_s, and the same conditions in status replies (host).
 Conditions (a name -> the text of the warning):
     imu_silent      no IMU sample for imu_lost_s (the robot is held, poses are imu_stale)
     imu_rate_low    fewer than imu_warn_hz IMU samples in the last second
-    camera_silent   no accepted pose of our marker for camera_warn_s
+    camera_silent   no accepted pose of our marker for camera_warn_s (nothing arrives)
+    camera_late     poses arrive but too late for the fusion horizon (the numbers and the fix)
     <port>_down     the serial port of a board is closed (missing, unplugged, held by another process)
     <port>_silent   the port is open but the board has sent no valid frame for board_silent_s
     <port>_restarted  the board rebooted less than RESTART_SHOW_S ago
@@ -51,6 +52,10 @@ class Health:
         ) > s.camera_warn_s:
             c["camera_silent"] = "no camera pose of marker %d for %s" % (
                 s.marker_id, _age(cam_age, now - self.t0))  # fmt: skip
+        else:
+            late = sup.camera_late(now) if hasattr(sup, "camera_late") else None
+            if late:
+                c["camera_late"] = late
         guard = getattr(sup, "guard", None)
         if guard is not None and guard.latched:
             c["estop"] = "e-stop latched: %s" % guard.cause
@@ -138,9 +143,10 @@ class Health:
         d = sup.delay_status() if hasattr(sup, "delay_status") else {}
         if not d:
             return ""
-        return ", camera delay %.0f ms +- %.0f (%s)" % (
+        return ", camera delay %.0f ms +- %.0f (%s%s)" % (
             d["cam_delay_s"] * 1e3, d["cam_delay_sigma_s"] * 1e3,
-            "learnt" if d["cam_delay_learning"] else "fixed")  # fmt: skip
+            d.get("cam_delay_state", "learnt" if d["cam_delay_learning"] else "fixed"),
+            "; config: [filter] " + d["cam_delay_config"] if d["cam_delay_learning"] else "")  # fmt: skip
 
 
 def _age(age, since_start):

@@ -12,6 +12,9 @@ Format (the thesis' `time, event, d1, d2, d3`, with the columns we need):
     12.0025,EKF,601.1,600.9,0.0121              estimate after the row above it: x, y, theta
     12.0311,DELAY,0.2312,0.0041                 camera delay learnt after the pose above (s, 1-sigma s)
     14.5000,IMU_RESTART                         the IMU's board restarted (its yaw reference too)
+    12.2650,NIS,12.0311,1.87,1                  a camera pose fused at the horizon: its capture
+                                                time (s), normalised innovation squared (3 dof),
+                                                1 accepted / 0 gated
 
 Logs written before the camera pose had one name call its rows GPS; they read the same.
 Floats are written with repr(), which reads back to the same double, so a replay of the inputs
@@ -26,7 +29,8 @@ import time
 
 HEADER = "# holonomic-loc event log v1"
 COLUMNS = "time,event,d1,d2,d3,d4,d5,d6"
-INPUT_WIDTH = {"IMU": 3, "CMD": 3, "CAMERA": 6, "GPS": 6, "EKF": 3, "DELAY": 2, "IMU_RESTART": 0}
+INPUT_WIDTH = {"IMU": 3, "CMD": 3, "CAMERA": 6, "GPS": 6, "EKF": 3, "DELAY": 2, "IMU_RESTART": 0,
+               "NIS": 3}  # fmt: skip
 # Log event -> input kind of pi.filters.runner (GPS: the camera pose's name in old logs).
 KIND = {"IMU": "imu", "CMD": "cmd", "CAMERA": "camera", "GPS": "camera",
         "IMU_RESTART": "imu_restart"}  # fmt: skip
@@ -72,6 +76,10 @@ class EventLog:
         self._f.write(repr(float(t)) + ",IMU_RESTART\n")
         self.rows += 1
 
+    def nis(self, t, t_capture, nis, accepted):
+        """A camera pose fused at t (s): its capture time (s), NIS (3 dof) and 1/0 accepted/gated."""
+        self._row(t, "NIS", (t_capture, min(nis, 1e12), 1 if accepted else 0))
+
     def ekf(self, t, x, y, theta):
         self._row(t, "EKF", (x, y, theta))
 
@@ -94,6 +102,7 @@ class Log:
         self.inputs = []
         self.estimates = []
         self.delays = []  # (t, camera delay s, 1-sigma s) learnt online (DELAY rows)
+        self.nis = []  # (t, capture time s, NIS, 1 accepted / 0 gated) of fused poses (NIS rows)
         self.problems = []  # (line number, reason)
         self.cut = False  # the last line has no newline: the writer was stopped mid-row
 
@@ -143,6 +152,8 @@ def read_csv(path):
                 log.estimates.append(tuple(vals))
             elif kind == "DELAY":
                 log.delays.append(tuple(vals))
+            elif kind == "NIS":
+                log.nis.append(tuple(vals))
             else:
                 log.inputs.append((t, KIND[kind], (t,) + tuple(vals[1:])))
     return log
