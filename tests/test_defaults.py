@@ -13,7 +13,8 @@ from pi.client import pose_line
 from pi.filters import registry
 from pi.filters.ekf import Ekf
 from pi.filters.runner import errors, feed, run
-from pi.logs.eventlog import EventLog, read_log
+from pi.logs import read_log
+from pi.logs.eventlog import EventLog
 from pi.plots import COLORS
 from pi.settings import filter_settings
 from pi.supervisor import Supervisor

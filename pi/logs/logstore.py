@@ -136,6 +136,10 @@ class GuardedLog:
         if self.inner is not None and hasattr(self.inner, "imu_restart"):
             self._call("imu_restart", t)
 
+    def nis(self, t, t_capture, nis, accepted):
+        if self.inner is not None and hasattr(self.inner, "nis"):
+            self._call("nis", t, t_capture, nis, accepted)
+
     def flush(self):
         self._call("flush")
 
