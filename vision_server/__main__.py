@@ -13,6 +13,7 @@ Sources: an IP Webcam MJPEG URL, an RTSP URL, a camera index (0), a video file, 
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -22,6 +23,7 @@ import numpy as np
 
 from protocol import datagram
 from vision_server import height as H
+from vision_server import sanity
 from vision_server.calibrate import Board, calibrate, image_paths
 from vision_server.detect import refine_parameters
 from vision_server.field import Field, FieldError, Robot
@@ -188,6 +190,31 @@ def cmd_board(args):
     return 0
 
 
+def locate_summary(out, res):
+    """Readable lines of a locate result: camera (mm, degrees), markers, weak reasons, robots."""
+    lines = ["locate: %s: %d markers seen (%s), table markers %s"
+             % (out["image"], len(out["markers_seen"]), out["dictionary"],
+                ", ".join(map(str, out["table_markers"])) or "none")]  # fmt: skip
+    cam = res.camera
+    if cam is not None:
+        c, s = cam.centre, cam.sigma_mm
+        axis = cam.R[2]  # the optical axis in the table frame
+        down = math.degrees(math.asin(max(-1.0, min(1.0, -axis[2]))))
+        heading = math.degrees(math.atan2(axis[1], axis[0]))
+        lines.append("  camera at x %.0f, y %.0f, z %.0f mm (1 sigma %.0f/%.0f/%.0f mm), looking "
+                     "%.0f deg down, heading %.0f deg; %d table markers, reprojection %.2f px"
+                     % (c[0], c[1], c[2], s[0], s[1], s[2], down, heading, cam.n_markers,
+                        cam.reproj_px))  # fmt: skip
+        lines.append("  camera pose %s" % ("WEAK: " + "; ".join(cam.weak_reasons) if cam.weak
+                                           else "strong"))  # fmt: skip
+    for p in res.robots:
+        lines.append("  %s %d: x %.1f, y %.1f mm, %.1f deg (1 sigma %.1f mm, %.2f deg), marker "
+                     "%.0f px a side" % ("robot" if p.ours else "other", p.id, p.x, p.y,
+                                        math.degrees(p.theta), p.sigma_xy,
+                                        math.degrees(p.sigma_theta), p.quality["side_px"]))  # fmt: skip
+    return lines
+
+
 def cmd_locate(args):
     calib = Calibration.load(args.calib)
     field = _field(args)
@@ -204,21 +231,28 @@ def cmd_locate(args):
         "table_markers": res.table_markers,
         "unknown_markers": unknown,
         "camera": None,
+        "camera_refused": res.refused,
         "robots": [p.as_dict() for p in res.robots],
     }
     if res.camera is not None:
         out["camera"] = camera_json(res.camera)
-    text = json.dumps(out, indent=1)
+    problem = res.refused
+    if res.camera is None and problem is None and len(res.table_markers) < 2:
+        problem = sanity.dictionary_problem(img, field)
+        out["camera_refused"] = problem
     if args.json:
         with open(args.json, "w") as f:
-            f.write(text + "\n")
-    print(text)
+            f.write(json.dumps(out, indent=1) + "\n")
+    print("\n".join(locate_summary(out, res)))
     if unknown:
         print("locate: markers of unknown id seen: %s (neither table markers nor --robot; reported as "
               "opponents at %.0f mm)" % (", ".join(map(str, unknown)), field.default_height),
               file=sys.stderr)  # fmt: skip
     if res.camera is not None and res.camera.weak:
         print("locate: camera pose WEAK: %s" % "; ".join(res.camera.weak_reasons), file=sys.stderr)
+    if problem:
+        print("locate: %s" % problem, file=sys.stderr)
+        return 1
     if res.camera is None:
         print(
             "locate: no camera pose: fewer than 2 table markers of %s seen" % field.name,
@@ -252,7 +286,8 @@ def cmd_run(args):
         preview = MjpegServer(args.preview_port)
         print("run: preview at http://127.0.0.1:%d/" % preview.port)
     frames = poses = bad_size = 0
-    warned_weak = False
+    warned_weak = probed = False
+    last_refused = None
     # issue 14 (frame clock): --no-frame-clock stamps each pose with its frame's arrival
     from vision_server.frameclock import FrameClock
 
@@ -276,11 +311,29 @@ def cmd_run(args):
             try:
                 res = loc.process(gray, f.t)
             except CalibrationError as e:
+                if loc.frames == 0:  # no frame of its size yet: the calibration is not for this stream
+                    print("run: error: %s" % e, file=sys.stderr, flush=True)
+                    return 2
                 bad_size += 1
                 if bad_size == 1 or bad_size % 100 == 0:
                     print("run: frame skipped: %s" % e, flush=True)
                 continue
             frames += 1
+            problem = res.refused if loc.camera is None else None
+            if loc.camera is None and problem is None and not probed and loc.counts["full"] >= 3:
+                probed = True  # three full frames without a camera pose: the wrong dictionary?
+                if len(res.table_markers) < 2:
+                    problem = res.refused = sanity.dictionary_problem(gray, field)
+            if problem:  # never located, and what is seen cannot be this table: say why, stop
+                if preview is not None:
+                    from vision_server.preview import annotate
+
+                    preview.publish(annotate(f.image, res, field, calib, 0.0, res.ms))
+                print("run: error: %s" % problem, file=sys.stderr, flush=True)
+                return 3
+            if res.refused and res.refused != last_refused:
+                print("run: %s (the last plausible pose is kept)" % res.refused, flush=True)
+            last_refused = res.refused or last_refused
             if res.camera_updated and res.camera.weak and not warned_weak:
                 print("run: camera pose WEAK (%s): poses are sent with the sigma it adds"
                       % "; ".join(res.camera.weak_reasons), flush=True)  # fmt: skip

@@ -14,6 +14,7 @@ import numpy as np
 
 from vision_server import corners as edge_corners
 from vision_server import geometry as G
+from vision_server import sanity
 from vision_server.detect import Detector
 
 CORNER_NOISE_PX = G.CORNER_NOISE_PX  # corner localisation noise assumed for the sigma of a pose
@@ -80,6 +81,7 @@ class Result:
         self.rejected = []  # (id, reason)
         self.full_frame = False
         self.ms = 0.0
+        self.refused = None  # why this frame's camera pose was refused (sanity.camera_problem)
 
 
 class _Track:
@@ -119,7 +121,8 @@ class Locator:
         self.camera_moves = 0
         self.counts = {"full": 0, "roi": 0, "gated": 0, "no_camera": 0, "fallback": 0,
                        "kept_strong": 0, "table_moved": 0, "odd_markers": 0,
-                       "edge_fallback": 0}  # fmt: skip
+                       "edge_fallback": 0, "refused": 0}  # fmt: skip
+        self.refused = None  # why the last camera pose solved was refused, None if it was used
         self._futile = (frozenset(), 0)  # markers the plain detector missed too, searches since
         self._cam_cov = {}  # robot id -> (x, y, 2x2 covariance mm^2 the camera pose adds there)
 
@@ -148,6 +151,7 @@ class Locator:
             tx, ty = self.field.size_mm
             probe = (tx / 2.0, ty / 2.0, self.field.default_height)
             pose.weak_reasons = G.weak_reasons(pose, self.calib, centres, img, probe)
+            pose.problem = sanity.camera_problem(pose, self.calib, self.field, seen)
         return pose, seen
 
     def _update_camera(self, corners, ids, res):
@@ -205,6 +209,12 @@ class Locator:
         pose, _seen = self.locate_camera(avg, avg_ids, views)
         if pose is None:
             return
+        if pose.problem:
+            # Not physically possible: never used (the last plausible pose, if any, is kept).
+            self.counts["refused"] += 1
+            self.refused = res.refused = pose.problem
+            return
+        self.refused = None
         if pose.weak and self.camera is not None and not self.camera.weak and not moved:
             self.counts["kept_strong"] += 1  # the camera did not move: keep the strong pose
             return

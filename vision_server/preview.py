@@ -5,6 +5,7 @@ http://127.0.0.1:8090/ ; /shot.jpg gives one frame.
 """
 
 import http.server
+import textwrap
 import threading
 
 import cv2
@@ -68,6 +69,13 @@ def annotate(img, res, field, calib, fps=0.0, latency_ms=0.0):
     )
     cv2.putText(out, status, (12, 28), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (0, 0, 0), 4)
     cv2.putText(out, status, (12, 28), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (255, 255, 255), 2)
+    problem = getattr(res, "refused", None)
+    if problem:  # the refusal's cause, in red, wrapped to the frame's width
+        lines = textwrap.wrap(problem, max(20, out.shape[1] // 13))  # characters a line at 0.7
+        for k, line in enumerate(lines[:6]):
+            y = 60 + 26 * k
+            cv2.putText(out, line, (12, y), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (0, 0, 0), 4)
+            cv2.putText(out, line, (12, y), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (0, 0, 255), 2)
     return out
 
 
