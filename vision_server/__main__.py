@@ -311,7 +311,9 @@ def cmd_run(args):
             try:
                 res = loc.process(gray, f.t)
             except CalibrationError as e:
-                if loc.frames == 0:  # no frame of its size yet: the calibration is not for this stream
+                if (
+                    loc.frames == 0
+                ):  # no frame of its size yet: the calibration is not for this stream
                     print("run: error: %s" % e, file=sys.stderr, flush=True)
                     return 2
                 bad_size += 1

@@ -44,7 +44,9 @@ class CameraPose:
         self.n_markers = n_markers
         self.cov = cov
         self.weak_reasons = []
-        self.problem = None  # why the pose cannot be right (sanity.camera_problem), None if plausible
+        self.problem = (
+            None  # why the pose cannot be right (sanity.camera_problem), None if plausible
+        )
         self._sigma = None
 
     @property

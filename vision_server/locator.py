@@ -29,6 +29,11 @@ ODD_FRAMES = 30  # a table marker seen off its average this many frames in a row
 # on rendered frames (default camera): the camera moved 3 mm gives 0.89, 10 mm 0.46, 30 mm 0.2;
 # sensor noise (2 grey levels) and a light step to x0.6 leave it at 1.00.
 PATCH_NCC = 0.9
+# A table marker detected within this of its last detection (px, every corner) keeps its last
+# edge-measured corners. The detector's corners of a still marker vary by 0.05-0.2 px with sensor
+# noise (rendered, 2 grey levels); a camera move of 3 px (moved_px) starts the averages anew.
+REUSE_PX = 0.5
+REUSE_VIEWS = 5  # ... once its average holds this many frames (reused corners are not averaged)
 
 
 def _unit(patch):
@@ -121,7 +126,9 @@ class Locator:
         self.camera_moves = 0
         self.counts = {"full": 0, "roi": 0, "gated": 0, "no_camera": 0, "fallback": 0,
                        "kept_strong": 0, "table_moved": 0, "odd_markers": 0,
-                       "edge_fallback": 0, "refused": 0}  # fmt: skip
+                       "edge_fallback": 0, "refused": 0, "edge_reused": 0}  # fmt: skip
+        self._reused = set()  # table markers whose corners were reused this frame
+        self._refined = {}  # table marker id -> (detected corners, edge-measured corners) (1, 4, 2)
         self.refused = None  # why the last camera pose solved was refused, None if it was used
         self._futile = (frozenset(), 0)  # markers the plain detector missed too, searches since
         self._cam_cov = {}  # robot id -> (x, y, 2x2 covariance mm^2 the camera pose adds there)
@@ -171,7 +178,9 @@ class Locator:
             c = np.asarray(c, dtype=np.float64).reshape(4, 2)
             seen.append(i)
             acc = self._corners.get(i)
-            if acc is None:
+            if i in self._reused:
+                acc[2] = 0  # the last measured corners again: nothing new to average
+            elif acc is None:
                 self._corners[i] = [c.copy(), 1, 0]
             elif np.max(np.linalg.norm(acc[0] / acc[1] - c, axis=1)) > self.moved_px:
                 moved[i] = c
@@ -297,6 +306,7 @@ class Locator:
         """(corners, ids list) of the whole frame: the fast detector (frames it reduces, 1080p and up),
         and the tuned one as well when the fast one misses a table marker seen before, a tracked
         robot or one of ours (the fast one can lose small, foreshortened markers: docs/notes-i13.md)."""
+        self._reused = set()
         fast = self.fast.reduces(gray.shape[1], gray.shape[0])
         if fast:
             corners, ids = self.fast.detect(gray)
@@ -323,18 +333,33 @@ class Locator:
             self._futile = (missing, 0) if not missing & set(ids) else (frozenset(), 0)
         else:
             self._futile = (futile, since + 1)
-        return [self._refine(gray, c) for c in corners], ids
+        return [self._refine(gray, c, i) for c, i in zip(corners, ids)], ids
 
-    def _refine(self, gray, c):
+    def _refine(self, gray, c, mid=None):
         """A detection's corners (1, 4, 2) float32, measured from its edges (corner_method "edges");
-        the detector's own where the edges cannot be (counted as edge_fallback)."""
+        the detector's own where the edges cannot be (counted as edge_fallback). A table marker
+        (mid) whose detected corners are where they were (REUSE_PX) and whose image patch has not
+        changed keeps its last measured corners: the camera is fixed, and edge fitting is most of a
+        full frame's time."""
         if self.corner_method != "edges":
             return c
+        c = np.asarray(c, np.float32).reshape(1, 4, 2)
+        key = mid if mid is not None and mid in self.field.markers else None
+        if key is not None:
+            hit, acc = self._refined.get(key), self._corners.get(key)
+            if (hit is not None and acc is not None and acc[1] >= REUSE_VIEWS
+                    and np.max(np.abs(hit[0] - c)) <= REUSE_PX):  # fmt: skip
+                self.counts["edge_reused"] += 1
+                self._reused.add(key)
+                return hit[1]
         out, ok = edge_corners.refine(gray, c, self.field.dictionary.markerSize, self.calib)
         if not ok:
             self.counts["edge_fallback"] += 1
-            return c
-        return out.reshape(1, 4, 2).astype(np.float32)
+            out = c
+        out = np.asarray(out, np.float32).reshape(1, 4, 2)
+        if key is not None:
+            self._refined[key] = (c.copy(), out)
+        return out
 
     def _detect_roi(self, gray, mid, tr, t):
         r = self.field.robot(mid)
