@@ -63,7 +63,8 @@ def _stats(lat_ms, wall):
 
 
 def rendered(n=150):
-    """Rendered 720p and 1080p: plain detector, our Locator full frame and tracking."""
+    """Rendered 720p and 1080p: the plain detector, our Locator full frame and tracking, each frame
+    given to the three in turn (their medians share the machine's load)."""
     out = {}
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))
@@ -71,25 +72,29 @@ def rendered(n=150):
         field, calib, frames = _frames(size, n)
         key = "%dx%d" % size
         plain = cv2.aruco.ArucoDetector(field.dictionary, plain_parameters())
-        lat, t0 = [], time.perf_counter()
-        for f in frames:
+        sender = PoseSender(["127.0.0.1:%d" % sink.getsockname()[1]], key=b"0123456789abcdef")
+        locs = {"full": Locator(field, calib, full_every=1),
+                "tracking": Locator(field, calib, full_every=10)}  # fmt: skip
+        lat = {m: [] for m in ("plain_default", "full", "tracking")}
+        wall = dict.fromkeys(lat, 0.0)
+        poses = dict.fromkeys(locs, 0)
+        for k, f in enumerate(frames):
             s = time.perf_counter()
             plain.detectMarkers(f)
-            lat.append((time.perf_counter() - s) * 1000)
-        out[key + "_plain_default"] = _stats(lat, time.perf_counter() - t0)
-        sender = PoseSender(["127.0.0.1:%d" % sink.getsockname()[1]], key=b"0123456789abcdef")
-        for mode, full_every in (("full", 1), ("tracking", 10)):
-            loc = Locator(field, calib, full_every=full_every)
-            lat, t0, poses = [], time.perf_counter(), 0
-            for k, f in enumerate(frames):
+            lat["plain_default"].append((time.perf_counter() - s) * 1000)
+            wall["plain_default"] += time.perf_counter() - s
+            for mode, loc in locs.items():
                 s = time.perf_counter()
                 res = loc.process(f, t=k / 30.0)
                 for p in res.robots:
                     sender.send(p, s)
-                    poses += 1
-                lat.append((time.perf_counter() - s) * 1000)
-            st = _stats(lat, time.perf_counter() - t0)
-            st["poses_per_frame"] = poses / len(frames)
+                    poses[mode] += 1
+                lat[mode].append((time.perf_counter() - s) * 1000)
+                wall[mode] += time.perf_counter() - s
+        for mode in lat:
+            st = _stats(lat[mode], wall[mode])
+            if mode in poses:
+                st["poses_per_frame"] = poses[mode] / len(frames)
             out[key + "_" + mode] = st
         sender.close()
     sink.close()
@@ -169,7 +174,7 @@ def table(r):
     lines = []
     rows = []
     for size in ("1280x720", "1920x1080"):
-        base = r[size + "_plain_default"]["fps"]
+        base = r[size + "_plain_default"]
         for mode, name in (
             ("plain_default", "ArucoDetector, default parameters"),
             ("full", "ours, full frame"),
@@ -177,9 +182,12 @@ def table(r):
         ):
             s = r[size + "_" + mode]
             rows.append((size, name, "%.0f" % s["fps"], "%.2f" % s["median_ms"],
-                         "%.2f" % s["p99_ms"], "%.1fx" % (s["fps"] / base)))  # fmt: skip
-    head = ("size", "detector", "frames/s", "median ms", "p99 ms", "vs plain")
-    lines.append("Rendered frames (one process; latency = frame in -> datagrams sent)")
+                         "%.2f" % s["p99_ms"], "%.2fx" % (base["median_ms"] / s["median_ms"]),
+                         "%.2fx" % (s["fps"] / base["fps"])))  # fmt: skip
+    head = ("size", "detector", "frames/s", "median ms", "p99 ms", "vs plain (median)",
+            "vs plain (frames/s)")  # fmt: skip
+    lines.append("Rendered frames (one process, each frame to the three in turn; latency = frame "
+                 "in -> datagrams sent)")  # fmt: skip
     lines += _columns(head, rows)
     rr = r.get("real", {}).get("frames", [])
     if rr:

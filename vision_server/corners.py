@@ -96,8 +96,9 @@ def _edge_lines(g, c, bits, calib, at):
         return None
     flat = pts.reshape(1, -1, 2).astype(np.float32)
     prof = cv2.remap(g, flat[..., 0], flat[..., 1], INTERPOLATION).reshape(4, n_t, n_off)
-    inner = np.median(prof[:, :, 0], axis=1)
-    outer = np.median(prof[:, :, -1], axis=1)
+    ends = np.sort(prof[:, :, [0, -1]], axis=1)  # np.median's figures, without its overhead
+    mid = ends[:, [(n_t - 1) // 2, n_t // 2]].mean(axis=1)
+    inner, outer = mid[:, 0], mid[:, 1]
     if np.any(outer - inner < MIN_CONTRAST):
         return None
     p = prof - 0.5 * (inner + outer)[:, None, None]  # < 0 on the black border, > 0 on the margin
