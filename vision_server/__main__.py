@@ -24,7 +24,7 @@ import numpy as np
 from protocol import datagram
 from vision_server import height as H
 from vision_server import sanity
-from vision_server.calibrate import Board, calibrate, image_paths
+from vision_server.calibrate import PAPER_MM, PRINT_MARGIN_MM, Board, calibrate, image_paths
 from vision_server.detect import refine_parameters
 from vision_server.field import Field, FieldError, Robot
 from vision_server.lens import Calibration, CalibrationError
@@ -181,12 +181,28 @@ def cmd_calibrate(args):
 
 
 def cmd_board(args):
-    img = Board(args.board).image(args.px_per_mm)
+    board = Board(args.board)
+    page = None
+    if args.paper:
+        board, landscape = board.for_paper(args.paper)
+        w, h = PAPER_MM[args.paper]
+        page = (w, h) if landscape else (h, w)
+    img = board.image(args.px_per_mm, page)
     cv2.imwrite(args.out, img)
-    print(
-        "board: wrote %s (%dx%d px at %.1f px/mm: print at 100 %% and measure a square)"
-        % (args.out, img.shape[1], img.shape[0], args.px_per_mm)
-    )
+    cols, rows = board.squares()
+    size = ((cols + 2) * board.square, (rows + 2) * board.square)
+    sheet = ""
+    if page:
+        sheet = ": %s %s" % (args.paper, "landscape" if page[0] > page[1] else "portrait")
+    print("board: wrote %s (%dx%d px at %.1f px/mm)%s"
+          % (args.out, img.shape[1], img.shape[0], args.px_per_mm, sheet))  # fmt: skip
+    print("board: %d x %d squares of %g mm%s, %.0f x %.0f mm with its margin: print at 100 %% (no "
+          "fit to page), measure a square, and give the measured size to calibrate: --board %s"
+          % (cols, rows, board.square, ", markers %g mm" % board.marker if board.kind == "charuco"
+             else "", size[0], size[1], board.spec))  # fmt: skip
+    if not args.paper and max(size) > PAPER_MM["A3"][0] - 2 * PRINT_MARGIN_MM:
+        print("board: larger than A3 (%.0f x %.0f mm): --paper A4 or --paper A3 sizes it to a sheet"
+              % size, file=sys.stderr)  # fmt: skip
     return 0
 
 
@@ -641,7 +657,9 @@ def main(argv=None):
     b = sub.add_parser("board", help="write a printable calibration board")
     b.add_argument("--board", required=True)
     b.add_argument("--out", required=True)
-    b.add_argument("--px-per-mm", type=float, default=4.0)
+    b.add_argument("--px-per-mm", type=float, default=4.0, help="pixels a mm (default 4)")
+    b.add_argument("--paper", choices=sorted(PAPER_MM), help="size the squares to fit this sheet "
+                   "(10 mm printer margin) and write the whole page")  # fmt: skip
     be = sub.add_parser(
         "bench",
         help="detection speed, rendered and real frames: out/bench/vision.json",

@@ -10,6 +10,7 @@ above the threshold (1.5 px) unless forced.
 """
 
 import glob
+import math
 import os
 
 import cv2
@@ -20,6 +21,10 @@ from vision_server.lens import Calibration, CalibrationError
 
 IMAGE_EXT = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 DIAGNOSE_AFTER = 3  # views in a row without the board: try the other conventions on one of them
+
+
+PAPER_MM = {"A4": (297.0, 210.0), "A3": (420.0, 297.0)}  # long and short side
+PRINT_MARGIN_MM = 10.0  # what most printers leave unprinted at each edge
 
 
 class Board:
@@ -120,7 +125,38 @@ class Board:
         obj, img = self.board.matchImagePoints(cc, ci)
         return obj.reshape(-1, 3).astype(np.float32), img.reshape(-1, 2).astype(np.float32)
 
-    def image(self, px_per_mm=4.0):
+    def squares(self):
+        """Squares across and down (the printed board is one square wider each side)."""
+        if self.kind == "chessboard":
+            return self.pattern[0] + 1, self.pattern[1] + 1
+        w, h = self.board.getChessboardSize()
+        return int(w), int(h)
+
+    def for_paper(self, paper, margin_mm=PRINT_MARGIN_MM):
+        """(Board, landscape) of this pattern with the largest whole-mm squares that fit on paper
+        ('A4' or 'A3') inside the printer's margin, a white square's margin round it; a ChArUco
+        board keeps its marker-to-square ratio."""
+        pw, ph = PAPER_MM[paper]
+        cols, rows = self.squares()
+        best = None
+        for landscape in (True, False):
+            w, h = (max(pw, ph), min(pw, ph)) if landscape else (min(pw, ph), max(pw, ph))
+            sq = math.floor(min((w - 2 * margin_mm) / (cols + 2), (h - 2 * margin_mm) / (rows + 2)))
+            if best is None or sq > best[0]:
+                best = (sq, landscape)
+        sq, landscape = best
+        if sq < 5:
+            raise CalibrationError("board %s does not fit on %s with squares of 5 mm or more"
+                                   % (self.spec, paper))  # fmt: skip
+        parts = self.spec.split(":")
+        if self.kind == "chessboard":
+            spec = "%s:%s:%d" % (parts[0], parts[1], sq)
+        else:
+            marker = math.floor(sq * self.marker / self.square * 10) / 10
+            spec = ":".join([parts[0], parts[1], "%d" % sq, "%g" % marker] + parts[4:])
+        return Board(spec), landscape
+
+    def image(self, px_per_mm=4.0, page_mm=None):
         """A printable picture of the board."""
         if self.kind == "chessboard":
             cols, rows = self.pattern[0] + 1, self.pattern[1] + 1
@@ -130,10 +166,20 @@ class Board:
                 for c in range(cols):
                     if (r + c) % 2 == 0:
                         img[(r + 1) * s : (r + 2) * s, (c + 1) * s : (c + 2) * s] = 0
-            return img
-        w, h = self.board.getChessboardSize()
-        s = int(round(self.square * px_per_mm))
-        return self.board.generateImage((w * s + 2 * s, h * s + 2 * s), marginSize=s)
+        else:
+            w, h = self.board.getChessboardSize()
+            s = int(round(self.square * px_per_mm))
+            img = self.board.generateImage((w * s + 2 * s, h * s + 2 * s), marginSize=s)
+        return img if page_mm is None else _on_page(img, page_mm, px_per_mm)
+
+
+def _on_page(img, page_mm, px_per_mm):
+    """img centred on a white page of page_mm (w, h) at px_per_mm (the page's own pixels)."""
+    pw, ph = (int(round(v * px_per_mm)) for v in page_mm)
+    page = np.full((ph, pw), 255, np.uint8)
+    y, x = (ph - img.shape[0]) // 2, (pw - img.shape[1]) // 2
+    page[y : y + img.shape[0], x : x + img.shape[1]] = img
+    return page
 
 
 def load_views(paths, board, progress=None):

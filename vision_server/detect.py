@@ -6,7 +6,11 @@ Where the time goes in cv2.aruco at 1080p: tracing the contours of three thresho
 by `scale` (0.42 of the pixels at 0.65 on 1080p; smaller frames are reduced less, 720p not at all:
 their markers are already few pixels), blurred by half a reduced pixel first (a Gaussian and a
 bilinear resize: a third of INTER_AREA's time, as anti-aliased), read as two overlapping bands on
-two threads (OpenCV traces contours on one). Every quad it finds, decoded or rejected, is cut out of
+two threads (OpenCV traces contours on one), and a coarse pass on half that image again (where a
+blurred, dim or unevenly lit border's edge is steep enough for the 3 px window: the plain detector
+sees it with its 13 and 23 px windows). Both accept quads loosely (corners 4 % of the perimeter
+off the contour, sides down to 0.7 of the plain detector's smallest): they only propose. Every quad
+they find, decoded or rejected, is cut out of
 the full-resolution frame with a margin, except the plain blobs (a quad one grey inside, like a
 chessboard's squares: every marker has white and black bits), and the tiles are packed into one
 small mosaic that full-resolution ArucoDetectors read: the 13 and 23 px windows first, then the 3 px
@@ -30,8 +34,15 @@ import numpy as np
 # the real 2023 frames and 36 shifted/rescaled copies of them (`make bench`): 0.65 misses 2 of the
 # plain detector's 146 markers on the copies, 0.6 misses 3, 0.55 7, 0.5 11 (all small robot
 # markers); the finest window alone gives the quads, each further window costs a third more.
+# With the coarse pass and the looser quads: 1 of 146 on the copies (a 25 px robot marker at one
+# shift), and of the table markers on the frames blurred by 2 px or dimmed to half, none (2 and 1
+# before); their cost: ours went from about 2.0x to 1.7x the plain detector's speed (CPU time).
 WINDOWS = (3,)
 SCALE = 0.65
+MIN_FRACTION = 0.7  # candidate quads down to this fraction of the plain detector's smallest side
+APPROX = 0.04  # candidate quads' corners may be this far off their contour (of its length): 0.05
+# finds no more on the copies and costs a fifth more time (more quads to read), 0.03 misses one more
+COARSE = 0.5  # the coarse pass's scale, of the candidate pass's image
 _DIRECT = 0.9  # a candidate scale above this saves too little: read the frame itself
 _BIG_PX = 48  # a quad this large (reduced px, 8 px a cell) is decoded as well as at full size
 _SUBPIX_STOP = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01)
@@ -58,6 +69,18 @@ def refine_parameters(subpix=True, windows=(3, 13, 23)):
     return p
 
 
+def candidate_parameters(windows=WINDOWS):
+    """Parameters of the candidate passes on reduced images: OpenCV's defaults but the adaptive-
+    threshold windows (px), and quads accepted more loosely (they are only proposals, read again at
+    full resolution): corners off the contour by APPROX of its length (a small marker's corners are
+    rounded by the reduction), up to 1 px from the image's edge. The smallest perimeter is set
+    per image (0.7 of the plain detector's smallest marker)."""
+    p = refine_parameters(False, windows)
+    p.polygonalApproxAccuracyRate = APPROX
+    p.minDistanceToBorder = 1
+    return p
+
+
 class Detector:
     """detect(gray) -> (corners [(1, 4, 2) float32], ids (N, 1) int32 or None), like detectMarkers."""
 
@@ -65,9 +88,10 @@ class Detector:
         self.scale = float(scale)
         # The reduced image's top and bottom bands (one detector per thread).
         self.coarse = [
-            cv2.aruco.ArucoDetector(dictionary, refine_parameters(False, windows)) for _ in range(2)
+            cv2.aruco.ArucoDetector(dictionary, candidate_parameters(windows)) for _ in range(2)
         ]
         self.dictionary = dictionary
+        self.coarse2 = cv2.aruco.ArucoDetector(dictionary, candidate_parameters((3,)))
         # Two passes over the mosaic: the 13 and 23 px windows first (their contours start the
         # sub-pixel corners better: rendered fisheye 1.39 mm mean against 1.48 with the 3 px window's),
         # then the 3 px window for what only it sees (a thin white margin): the plain detector's three.
@@ -95,6 +119,13 @@ class Detector:
         small = gray if s >= 1.0 else reduce(gray, s)
         hs = small.shape[0]
         ov, cut = max(int(hs * _OVERLAP), 16), hs // 2
+        side = MIN_FRACTION * _MIN_SIDE_PX * max(gray.shape) / 1920.0  # full px
+        for det, img_s, img_px in ((self.coarse[0], s, max(small.shape[1], cut + ov)),
+                                   (self.coarse[1], s, max(small.shape[1], hs - cut + ov)),
+                                   (self.coarse2, s * COARSE, max(small.shape) * COARSE)):  # fmt: skip
+            p = det.getDetectorParameters()
+            p.minMarkerPerimeterRate = 4 * side * img_s / img_px
+            det.setDetectorParameters(p)
         bottom = _BAND_WORKER.submit(self.coarse[1].detectMarkers, small[cut - ov :])
         found = [(0, self.coarse[0].detectMarkers(small[: cut + ov]))]
         found.append((cut - ov, bottom.result()))
@@ -104,10 +135,24 @@ class Detector:
             for q, i in zip(list(corners) + list(rejected), cid + [-1] * len(rejected)):
                 quads.append(np.asarray(q, np.float32).reshape(4, 2) + (0.0, y0))
                 ids.append(i)
+        # Pixel centres: a reduced pixel i covers full pixels [i/s, (i+1)/s).
+        quads = [(q + 0.5) / s - 0.5 for q in quads]
+        # The coarse pass: half the reduced image, where a blurred, dim or unevenly lit border's
+        # edge is steep enough for the 3 px window (the plain detector's 13 and 23 px windows see
+        # it at full size). Its quads are read at full resolution (never decoded here).
+        s2 = s * COARSE
+        tiny = reduce(small, COARSE)
+        corners, _cid, rejected = self._coarse2(tiny)
+        for q in list(corners) + list(rejected):
+            quads.append((np.asarray(q, np.float32).reshape(4, 2) + 0.5) / s2 - 0.5)
+            ids.append(-1)
         if not quads:
             return np.zeros((0, 4, 2), np.float32), []
-        # Pixel centres: a reduced pixel i covers full pixels [i/s, (i+1)/s).
-        return ((np.array(quads) + 0.5) / s - 0.5).astype(np.float32), ids
+        return np.array(quads, np.float32), ids
+
+    def _coarse2(self, img):
+        """The coarse pass's quads in img, down to 0.7 of the plain detector's smallest marker."""
+        return self.coarse2.detectMarkers(img)
 
     def detect(self, gray):
         """Markers in a full greyscale frame: ids and full-resolution corners (px)."""

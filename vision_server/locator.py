@@ -15,7 +15,7 @@ import numpy as np
 from vision_server import corners as edge_corners
 from vision_server import geometry as G
 from vision_server import sanity
-from vision_server.detect import Detector
+from vision_server.detect import Detector, refine_parameters
 
 CORNER_NOISE_PX = G.CORNER_NOISE_PX  # corner localisation noise assumed for the sigma of a pose
 # How marker corners are measured: "edges" (lines fitted to the black border's sides, intersected:
@@ -112,6 +112,9 @@ class Locator:
         self.calib = calib
         self.detector = cv2.aruco.ArucoDetector(field.dictionary, detector_parameters(params))
         self.fast = Detector(field.dictionary)  # full-frame search (vision_server/detect.py)
+        # When the fast search misses a marker expected: OpenCV's three threshold windows, as the
+        # plain detector, with sub-pixel corners (finds what it finds).
+        self.recall = cv2.aruco.ArucoDetector(field.dictionary, refine_parameters())
         self.camera = None
         self.recheck_every = recheck_every
         self.full_every = full_every
@@ -319,11 +322,14 @@ class Locator:
             corners = list(corners)
         ids = [] if ids is None else ids.ravel().tolist()
         ours = {m for m, r in self.field.robots.items() if r.ours}
-        missing = frozenset(set(self._corners) | set(self.tracks) | ours) - set(ids)
+        # Every table marker of the field is expected (the first frame too: a camera pose from two
+        # markers where a third is there to be found is a weak one), and every robot seen before.
+        expected = set(self.field.markers) | set(self._corners) | set(self.tracks) | ours
+        missing = frozenset(expected) - set(ids)
         futile, since = self._futile
         if fast and missing and (missing != futile or since >= _FUTILE_SKIP):
             self.counts["fallback"] += 1
-            c2, i2, _ = self.detector.detectMarkers(gray)
+            c2, i2, _ = self.recall.detectMarkers(gray)
             have = set(ids)
             for c, i in zip(c2, [] if i2 is None else i2.ravel().tolist()):
                 if i not in have:
