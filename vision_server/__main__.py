@@ -515,7 +515,7 @@ def cmd_measure_height(args):
 def cmd_bench(args):
     from vision_server.bench import main as bench_main
 
-    return bench_main(args.real, args.rounds, args.out_dir)
+    return bench_main(args.real, args.rounds, args.out_dir, args.dictionary)
 
 
 def _table_args(p, field_help, robots=False):
@@ -669,6 +669,8 @@ def main(argv=None):
 
     be.add_argument("--real", default=REAL_DIR, help="folder of real frames (DICT_4X4_250 markers)")
     be.add_argument("--rounds", type=int, default=10, help="timed runs of each real frame")
+    be.add_argument("--dictionary", default="DICT_4X4_250",
+                    help="ArUco dictionary of the real frames' markers (default DICT_4X4_250)")  # fmt: skip
     be.add_argument("--out-dir", default="out/bench", help="where vision.json is written")
     args = ap.parse_args(argv)
     try:

@@ -163,9 +163,9 @@ def copies(imgs, plain, ours):
     return {"copies": n, "plain_markers": found, "missed": missed}
 
 
-def bench(n=150, folder=REAL_DIR, rounds=10):
+def bench(n=150, folder=REAL_DIR, rounds=10, dictionary=REAL_DICTIONARY):
     out = rendered(n)
-    out["real"] = real(folder, rounds=rounds)
+    out["real"] = real(folder, dictionary, rounds=rounds)
     return out
 
 
@@ -223,8 +223,8 @@ def _columns(head, rows):
     return ["  ".join(str(c).rjust(wi) for c, wi in zip(row, w)) for row in [head] + rows]
 
 
-def main(folder=REAL_DIR, rounds=10, out_dir="out/bench"):
-    r = bench(folder=folder, rounds=rounds)
+def main(folder=REAL_DIR, rounds=10, out_dir="out/bench", dictionary=REAL_DICTIONARY):
+    r = bench(folder=folder, rounds=rounds, dictionary=dictionary)
     print("\n".join(table(r)))
     os.makedirs(out_dir, exist_ok=True)
     path = os.path.join(out_dir, "vision.json")

@@ -110,7 +110,10 @@ class Locator:
         self.corner_method = corners
         self.field = field
         self.calib = calib
-        self.detector = cv2.aruco.ArucoDetector(field.dictionary, detector_parameters(params))
+        p = detector_parameters(params)
+        if corners == "edges":  # the edges give the corners: OpenCV's sub-pixel step is spent time
+            p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
+        self.detector = cv2.aruco.ArucoDetector(field.dictionary, p)
         self.fast = Detector(field.dictionary)  # full-frame search (vision_server/detect.py)
         # When the fast search misses a marker expected: OpenCV's three threshold windows, as the
         # plain detector, with sub-pixel corners (finds what it finds).
