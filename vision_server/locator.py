@@ -86,7 +86,7 @@ class Result:
         self.rejected = []  # (id, reason)
         self.full_frame = False
         self.ms = 0.0
-        self.refused = None  # why this frame's camera pose was refused (sanity.camera_problem)
+        self.refused = None  # why the last camera pose solved was refused (sanity.camera_problem)
 
 
 class _Track:
@@ -304,6 +304,7 @@ class Locator:
         else:
             for mid, c in dets:
                 self._robot(mid, c, t, res)
+        res.refused = self.refused  # until a plausible pose replaces the refused one
         res.markers = sorted(set(res.table_markers) | {m for m, _c in dets})
         res.ms = (time.perf_counter() - t0) * 1000.0
         return res
