@@ -534,7 +534,7 @@ def _corners_arg(p):
     """--corners of the subcommands that locate robots (Locator's corner method)."""
     p.add_argument(
         "--corners", choices=CORNER_METHODS, default="edges",
-        help="marker corners from lines fitted to the border's edges (unbiased, ~1.8 ms a marker) "
+        help="marker corners from lines fitted to the border's edges (unbiased, ~1 ms a marker) "
         "or OpenCV's sub-pixel corners (faster; 0.6 px and 1-2 deg of yaw off on small far "
         "markers) (default edges)",
     )  # fmt: skip

@@ -24,6 +24,11 @@ CORNER_NOISE_PX = G.CORNER_NOISE_PX  # corner localisation noise assumed for the
 CORNER_METHODS = ("edges", "opencv")
 _COV_REUSE_MM = 100.0  # the camera's effect on a robot is recomputed when it moved this far
 _FUTILE_SKIP = 5  # full searches without the plain detector after it found none of the missing
+# A tracked marker not found in its region this many frames in a row: search the whole frame. One
+# miss is mostly a marker that no search would find in that frame (small, far, turning: rendered 720p,
+# the far robot, 16 of 150 frames, none of which the full search found either); the next frame's
+# region is wider (it grows with the time since the marker was last seen).
+ROI_MISSES = 2
 ODD_FRAMES = 30  # a table marker seen off its average this many frames in a row: average it anew
 # A table marker's patch correlating less than this with the last full frame's has changed. Measured
 # on rendered frames (default camera): the camera moved 3 mm gives 0.89, 10 mm 0.46, 30 mm 0.2;
@@ -268,7 +273,7 @@ class Locator:
         res = Result()
         self.frames += 1
         full = (self.camera is None or not self.tracks or self.frames % self.full_every == 0
-                or any(tr.misses for tr in self.tracks.values())
+                or any(tr.misses >= ROI_MISSES for tr in self.tracks.values())
                 or self.frames % self.recheck_every == 0)  # fmt: skip
         dets = []
         if not full and self.table_check and self._table_moved(gray):
@@ -279,7 +284,7 @@ class Locator:
                 found = self._detect_roi(gray, mid, tr, t)
                 if found is None:
                     tr.misses += 1
-                    full = True
+                    full = full or tr.misses >= ROI_MISSES
                 else:
                     dets.append(found)
         if full:
@@ -311,8 +316,9 @@ class Locator:
 
     def detect_full(self, gray):
         """(corners, ids list) of the whole frame: the fast detector (frames it reduces, 1080p and up),
-        and the tuned one as well when the fast one misses a table marker seen before, a tracked
-        robot or one of ours (the fast one can lose small, foreshortened markers: docs/notes-i13.md)."""
+        and OpenCV's detector with the plain one's three windows as well when the fast one misses a
+        marker expected (any table marker of the field, a tracked robot, one of ours): the fast one
+        can lose small, foreshortened markers (docs/vision.md, "Detection")."""
         self._reused = set()
         fast = self.fast.reduces(gray.shape[1], gray.shape[0])
         if fast:
