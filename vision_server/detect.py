@@ -36,7 +36,9 @@ import numpy as np
 # markers); the finest window alone gives the quads, each further window costs a third more.
 # With the coarse pass and the looser quads: 1 of 146 on the copies (a 25 px robot marker at one
 # shift), and of the table markers on the frames blurred by 2 px or dimmed to half, none (2 and 1
-# before); their cost: ours went from about 2.0x to 1.7x the plain detector's speed (CPU time).
+# before). Their cost, CPU time against the plain detector on the three real frames, quiet machine:
+# 2.59x before, 1.84x now; without the coarse pass 2.23x; with it but the plain quads' rules (0.03,
+# smallest side 1.0) 2.16x (then 2 of 146 missed on the copies, as before).
 WINDOWS = (3,)
 SCALE = 0.65
 MIN_FRACTION = 0.7  # candidate quads down to this fraction of the plain detector's smallest side
