@@ -3,7 +3,7 @@
     python -m vision_server run --source http://PHONE:8080/video --calib calib.toml --send PI:5005
     python -m vision_server calibrate --images DIR --board chessboard:9x6:25 --out calib.toml
     python -m vision_server locate --image frame.png --calib calib.toml --field eurobot2025 --json out.json
-    python -m vision_server board --board charuco:9x6:40:30:DICT_5X5_1000 --out board.png
+    python -m vision_server board --board charuco:9x6:40:30:DICT_5X5_1000 --out board.png --paper A4
     python -m vision_server survey --images a.png b.png c.png --calib calib.toml --out my_table.toml
     python -m vision_server measure-height --images still.png --calib calib.toml --field my_table.toml --id 1
     python -m vision_server bench
