@@ -3,7 +3,7 @@
     python -m vision_server run --source http://PHONE:8080/video --calib calib.toml --send PI:5005
     python -m vision_server calibrate --images DIR --board chessboard:9x6:25 --out calib.toml
     python -m vision_server locate --image frame.png --calib calib.toml --field eurobot2025 --json out.json
-    python -m vision_server board --board charuco:9x6:40:30:DICT_5X5_1000 --out board.png
+    python -m vision_server board --board charuco:9x6:40:30:DICT_5X5_1000 --out board.png --paper A4
     python -m vision_server survey --images a.png b.png c.png --calib calib.toml --out my_table.toml
     python -m vision_server measure-height --images still.png --calib calib.toml --field my_table.toml --id 1
     python -m vision_server bench
@@ -13,6 +13,7 @@ Sources: an IP Webcam MJPEG URL, an RTSP URL, a camera index (0), a video file, 
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -22,7 +23,8 @@ import numpy as np
 
 from protocol import datagram
 from vision_server import height as H
-from vision_server.calibrate import Board, calibrate, image_paths
+from vision_server import sanity
+from vision_server.calibrate import PAPER_MM, PRINT_MARGIN_MM, Board, calibrate, image_paths
 from vision_server.detect import refine_parameters
 from vision_server.field import Field, FieldError, Robot
 from vision_server.lens import Calibration, CalibrationError
@@ -179,13 +181,54 @@ def cmd_calibrate(args):
 
 
 def cmd_board(args):
-    img = Board(args.board).image(args.px_per_mm)
+    board = Board(args.board)
+    page = None
+    if args.paper:
+        board, landscape = board.for_paper(args.paper)
+        w, h = PAPER_MM[args.paper]
+        page = (w, h) if landscape else (h, w)
+    img = board.image(args.px_per_mm, page)
     cv2.imwrite(args.out, img)
-    print(
-        "board: wrote %s (%dx%d px at %.1f px/mm: print at 100 %% and measure a square)"
-        % (args.out, img.shape[1], img.shape[0], args.px_per_mm)
-    )
+    cols, rows = board.squares()
+    size = ((cols + 2) * board.square, (rows + 2) * board.square)
+    sheet = ""
+    if page:
+        sheet = ": %s %s" % (args.paper, "landscape" if page[0] > page[1] else "portrait")
+    print("board: wrote %s (%dx%d px at %.1f px/mm)%s"
+          % (args.out, img.shape[1], img.shape[0], args.px_per_mm, sheet))  # fmt: skip
+    print("board: %d x %d squares of %g mm%s, %.0f x %.0f mm with its margin: print at 100 %% (no "
+          "fit to page), measure a square, and give the measured size to calibrate: --board %s"
+          % (cols, rows, board.square, ", markers %g mm" % board.marker if board.kind == "charuco"
+             else "", size[0], size[1], board.spec))  # fmt: skip
+    if not args.paper and max(size) > PAPER_MM["A3"][0] - 2 * PRINT_MARGIN_MM:
+        print("board: larger than A3 (%.0f x %.0f mm): --paper A4 or --paper A3 sizes it to a sheet"
+              % size, file=sys.stderr)  # fmt: skip
     return 0
+
+
+def locate_summary(out, res):
+    """Readable lines of a locate result: camera (mm, degrees), markers, weak reasons, robots."""
+    lines = ["locate: %s: %d markers seen (%s), table markers %s"
+             % (out["image"], len(out["markers_seen"]), out["dictionary"],
+                ", ".join(map(str, out["table_markers"])) or "none")]  # fmt: skip
+    cam = res.camera
+    if cam is not None:
+        c, s = cam.centre, cam.sigma_mm
+        axis = cam.R[2]  # the optical axis in the table frame
+        down = math.degrees(math.asin(max(-1.0, min(1.0, -axis[2]))))
+        heading = math.degrees(math.atan2(axis[1], axis[0]))
+        lines.append("  camera at x %.0f, y %.0f, z %.0f mm (1 sigma %.0f/%.0f/%.0f mm), looking "
+                     "%.0f deg down, heading %.0f deg; %d table markers, reprojection %.2f px"
+                     % (c[0], c[1], c[2], s[0], s[1], s[2], down, heading, cam.n_markers,
+                        cam.reproj_px))  # fmt: skip
+        lines.append("  camera pose %s" % ("WEAK: " + "; ".join(cam.weak_reasons) if cam.weak
+                                           else "strong"))  # fmt: skip
+    for p in res.robots:
+        lines.append("  %s %d: x %.1f, y %.1f mm, %.1f deg (1 sigma %.1f mm, %.2f deg), marker "
+                     "%.0f px a side" % ("robot" if p.ours else "other", p.id, p.x, p.y,
+                                        math.degrees(p.theta), p.sigma_xy,
+                                        math.degrees(p.sigma_theta), p.quality["side_px"]))  # fmt: skip
+    return lines
 
 
 def cmd_locate(args):
@@ -204,21 +247,28 @@ def cmd_locate(args):
         "table_markers": res.table_markers,
         "unknown_markers": unknown,
         "camera": None,
+        "camera_refused": res.refused,
         "robots": [p.as_dict() for p in res.robots],
     }
     if res.camera is not None:
         out["camera"] = camera_json(res.camera)
-    text = json.dumps(out, indent=1)
+    problem = res.refused
+    if res.camera is None and problem is None and len(res.table_markers) < 2:
+        problem = sanity.dictionary_problem(img, field)
+        out["camera_refused"] = problem
     if args.json:
         with open(args.json, "w") as f:
-            f.write(text + "\n")
-    print(text)
+            f.write(json.dumps(out, indent=1) + "\n")
+    print("\n".join(locate_summary(out, res)))
     if unknown:
         print("locate: markers of unknown id seen: %s (neither table markers nor --robot; reported as "
               "opponents at %.0f mm)" % (", ".join(map(str, unknown)), field.default_height),
               file=sys.stderr)  # fmt: skip
     if res.camera is not None and res.camera.weak:
         print("locate: camera pose WEAK: %s" % "; ".join(res.camera.weak_reasons), file=sys.stderr)
+    if problem:
+        print("locate: %s" % problem, file=sys.stderr)
+        return 1
     if res.camera is None:
         print(
             "locate: no camera pose: fewer than 2 table markers of %s seen" % field.name,
@@ -252,7 +302,8 @@ def cmd_run(args):
         preview = MjpegServer(args.preview_port)
         print("run: preview at http://127.0.0.1:%d/" % preview.port)
     frames = poses = bad_size = 0
-    warned_weak = False
+    warned_weak = probed = False
+    last_refused = None
     # issue 14 (frame clock): --no-frame-clock stamps each pose with its frame's arrival
     from vision_server.frameclock import FrameClock
 
@@ -276,11 +327,31 @@ def cmd_run(args):
             try:
                 res = loc.process(gray, f.t)
             except CalibrationError as e:
+                if (
+                    loc.frames == 0
+                ):  # no frame of its size yet: the calibration is not for this stream
+                    print("run: error: %s" % e, file=sys.stderr, flush=True)
+                    return 2
                 bad_size += 1
                 if bad_size == 1 or bad_size % 100 == 0:
                     print("run: frame skipped: %s" % e, flush=True)
                 continue
             frames += 1
+            problem = res.refused if loc.camera is None else None
+            if loc.camera is None and problem is None and not probed and loc.counts["full"] >= 3:
+                probed = True  # three full frames without a camera pose: the wrong dictionary?
+                if len(res.table_markers) < 2:
+                    problem = res.refused = sanity.dictionary_problem(gray, field)
+            if problem:  # never located, and what is seen cannot be this table: say why, stop
+                if preview is not None:
+                    from vision_server.preview import annotate
+
+                    preview.publish(annotate(f.image, res, field, calib, 0.0, res.ms))
+                print("run: error: %s" % problem, file=sys.stderr, flush=True)
+                return 3
+            if res.refused and res.refused != last_refused:
+                print("run: %s (the last plausible pose is kept)" % res.refused, flush=True)
+            last_refused = res.refused or last_refused
             if res.camera_updated and res.camera.weak and not warned_weak:
                 print("run: camera pose WEAK (%s): poses are sent with the sigma it adds"
                       % "; ".join(res.camera.weak_reasons), flush=True)  # fmt: skip
@@ -444,7 +515,7 @@ def cmd_measure_height(args):
 def cmd_bench(args):
     from vision_server.bench import main as bench_main
 
-    return bench_main(args.real, args.rounds, args.out_dir)
+    return bench_main(args.real, args.rounds, args.out_dir, args.dictionary)
 
 
 def _table_args(p, field_help, robots=False):
@@ -463,7 +534,7 @@ def _corners_arg(p):
     """--corners of the subcommands that locate robots (Locator's corner method)."""
     p.add_argument(
         "--corners", choices=CORNER_METHODS, default="edges",
-        help="marker corners from lines fitted to the border's edges (unbiased, ~1.8 ms a marker) "
+        help="marker corners from lines fitted to the border's edges (unbiased, ~1 ms a marker) "
         "or OpenCV's sub-pixel corners (faster; 0.6 px and 1-2 deg of yaw off on small far "
         "markers) (default edges)",
     )  # fmt: skip
@@ -586,7 +657,9 @@ def main(argv=None):
     b = sub.add_parser("board", help="write a printable calibration board")
     b.add_argument("--board", required=True)
     b.add_argument("--out", required=True)
-    b.add_argument("--px-per-mm", type=float, default=4.0)
+    b.add_argument("--px-per-mm", type=float, default=4.0, help="pixels a mm (default 4)")
+    b.add_argument("--paper", choices=sorted(PAPER_MM), help="size the squares to fit this sheet "
+                   "(10 mm printer margin) and write the whole page")  # fmt: skip
     be = sub.add_parser(
         "bench",
         help="detection speed, rendered and real frames: out/bench/vision.json",
@@ -596,6 +669,8 @@ def main(argv=None):
 
     be.add_argument("--real", default=REAL_DIR, help="folder of real frames (DICT_4X4_250 markers)")
     be.add_argument("--rounds", type=int, default=10, help="timed runs of each real frame")
+    be.add_argument("--dictionary", default="DICT_4X4_250",
+                    help="ArUco dictionary of the real frames' markers (default DICT_4X4_250)")  # fmt: skip
     be.add_argument("--out-dir", default="out/bench", help="where vision.json is written")
     args = ap.parse_args(argv)
     try:

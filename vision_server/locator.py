@@ -14,7 +14,8 @@ import numpy as np
 
 from vision_server import corners as edge_corners
 from vision_server import geometry as G
-from vision_server.detect import Detector
+from vision_server import sanity
+from vision_server.detect import Detector, refine_parameters
 
 CORNER_NOISE_PX = G.CORNER_NOISE_PX  # corner localisation noise assumed for the sigma of a pose
 # How marker corners are measured: "edges" (lines fitted to the black border's sides, intersected:
@@ -23,11 +24,21 @@ CORNER_NOISE_PX = G.CORNER_NOISE_PX  # corner localisation noise assumed for the
 CORNER_METHODS = ("edges", "opencv")
 _COV_REUSE_MM = 100.0  # the camera's effect on a robot is recomputed when it moved this far
 _FUTILE_SKIP = 5  # full searches without the plain detector after it found none of the missing
+# A tracked marker not found in its region this many frames in a row: search the whole frame. One
+# miss is mostly a marker that no search would find in that frame (small, far, turning: rendered 720p,
+# the far robot, 16 of 150 frames, none of which the full search found either); the next frame's
+# region is wider (it grows with the time since the marker was last seen).
+ROI_MISSES = 2
 ODD_FRAMES = 30  # a table marker seen off its average this many frames in a row: average it anew
 # A table marker's patch correlating less than this with the last full frame's has changed. Measured
 # on rendered frames (default camera): the camera moved 3 mm gives 0.89, 10 mm 0.46, 30 mm 0.2;
 # sensor noise (2 grey levels) and a light step to x0.6 leave it at 1.00.
 PATCH_NCC = 0.9
+# A table marker detected within this of its last detection (px, every corner) keeps its last
+# edge-measured corners. The detector's corners of a still marker vary by 0.05-0.2 px with sensor
+# noise (rendered, 2 grey levels); a camera move of 3 px (moved_px) starts the averages anew.
+REUSE_PX = 0.5
+REUSE_VIEWS = 5  # ... once its average holds this many frames (reused corners are not averaged)
 
 
 def _unit(patch):
@@ -80,6 +91,7 @@ class Result:
         self.rejected = []  # (id, reason)
         self.full_frame = False
         self.ms = 0.0
+        self.refused = None  # why the last camera pose solved was refused (sanity.camera_problem)
 
 
 class _Track:
@@ -103,8 +115,14 @@ class Locator:
         self.corner_method = corners
         self.field = field
         self.calib = calib
-        self.detector = cv2.aruco.ArucoDetector(field.dictionary, detector_parameters(params))
+        p = detector_parameters(params)
+        if corners == "edges":  # the edges give the corners: OpenCV's sub-pixel step is spent time
+            p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
+        self.detector = cv2.aruco.ArucoDetector(field.dictionary, p)
         self.fast = Detector(field.dictionary)  # full-frame search (vision_server/detect.py)
+        # When the fast search misses a marker expected: OpenCV's three threshold windows, as the
+        # plain detector, with sub-pixel corners (finds what it finds).
+        self.recall = cv2.aruco.ArucoDetector(field.dictionary, refine_parameters())
         self.camera = None
         self.recheck_every = recheck_every
         self.full_every = full_every
@@ -119,7 +137,10 @@ class Locator:
         self.camera_moves = 0
         self.counts = {"full": 0, "roi": 0, "gated": 0, "no_camera": 0, "fallback": 0,
                        "kept_strong": 0, "table_moved": 0, "odd_markers": 0,
-                       "edge_fallback": 0}  # fmt: skip
+                       "edge_fallback": 0, "refused": 0, "edge_reused": 0}  # fmt: skip
+        self._reused = set()  # table markers whose corners were reused this frame
+        self._refined = {}  # table marker id -> (detected corners, edge-measured corners) (1, 4, 2)
+        self.refused = None  # why the last camera pose solved was refused, None if it was used
         self._futile = (frozenset(), 0)  # markers the plain detector missed too, searches since
         self._cam_cov = {}  # robot id -> (x, y, 2x2 covariance mm^2 the camera pose adds there)
 
@@ -148,6 +169,7 @@ class Locator:
             tx, ty = self.field.size_mm
             probe = (tx / 2.0, ty / 2.0, self.field.default_height)
             pose.weak_reasons = G.weak_reasons(pose, self.calib, centres, img, probe)
+            pose.problem = sanity.camera_problem(pose, self.calib, self.field, seen)
         return pose, seen
 
     def _update_camera(self, corners, ids, res):
@@ -167,7 +189,9 @@ class Locator:
             c = np.asarray(c, dtype=np.float64).reshape(4, 2)
             seen.append(i)
             acc = self._corners.get(i)
-            if acc is None:
+            if i in self._reused:
+                acc[2] = 0  # the last measured corners again: nothing new to average
+            elif acc is None:
                 self._corners[i] = [c.copy(), 1, 0]
             elif np.max(np.linalg.norm(acc[0] / acc[1] - c, axis=1)) > self.moved_px:
                 moved[i] = c
@@ -205,6 +229,12 @@ class Locator:
         pose, _seen = self.locate_camera(avg, avg_ids, views)
         if pose is None:
             return
+        if pose.problem:
+            # Not physically possible: never used (the last plausible pose, if any, is kept).
+            self.counts["refused"] += 1
+            self.refused = res.refused = pose.problem
+            return
+        self.refused = None
         if pose.weak and self.camera is not None and not self.camera.weak and not moved:
             self.counts["kept_strong"] += 1  # the camera did not move: keep the strong pose
             return
@@ -243,7 +273,7 @@ class Locator:
         res = Result()
         self.frames += 1
         full = (self.camera is None or not self.tracks or self.frames % self.full_every == 0
-                or any(tr.misses for tr in self.tracks.values())
+                or any(tr.misses >= ROI_MISSES for tr in self.tracks.values())
                 or self.frames % self.recheck_every == 0)  # fmt: skip
         dets = []
         if not full and self.table_check and self._table_moved(gray):
@@ -254,7 +284,7 @@ class Locator:
                 found = self._detect_roi(gray, mid, tr, t)
                 if found is None:
                     tr.misses += 1
-                    full = True
+                    full = full or tr.misses >= ROI_MISSES
                 else:
                     dets.append(found)
         if full:
@@ -279,14 +309,17 @@ class Locator:
         else:
             for mid, c in dets:
                 self._robot(mid, c, t, res)
+        res.refused = self.refused  # until a plausible pose replaces the refused one
         res.markers = sorted(set(res.table_markers) | {m for m, _c in dets})
         res.ms = (time.perf_counter() - t0) * 1000.0
         return res
 
     def detect_full(self, gray):
         """(corners, ids list) of the whole frame: the fast detector (frames it reduces, 1080p and up),
-        and the tuned one as well when the fast one misses a table marker seen before, a tracked
-        robot or one of ours (the fast one can lose small, foreshortened markers: docs/notes-i13.md)."""
+        and OpenCV's detector with the plain one's three windows as well when the fast one misses a
+        marker expected (any table marker of the field, a tracked robot, one of ours): the fast one
+        can lose small, foreshortened markers (docs/vision.md, "Detection")."""
+        self._reused = set()
         fast = self.fast.reduces(gray.shape[1], gray.shape[0])
         if fast:
             corners, ids = self.fast.detect(gray)
@@ -299,11 +332,14 @@ class Locator:
             corners = list(corners)
         ids = [] if ids is None else ids.ravel().tolist()
         ours = {m for m, r in self.field.robots.items() if r.ours}
-        missing = frozenset(set(self._corners) | set(self.tracks) | ours) - set(ids)
+        # Every table marker of the field is expected (the first frame too: a camera pose from two
+        # markers where a third is there to be found is a weak one), and every robot seen before.
+        expected = set(self.field.markers) | set(self._corners) | set(self.tracks) | ours
+        missing = frozenset(expected) - set(ids)
         futile, since = self._futile
         if fast and missing and (missing != futile or since >= _FUTILE_SKIP):
             self.counts["fallback"] += 1
-            c2, i2, _ = self.detector.detectMarkers(gray)
+            c2, i2, _ = self.recall.detectMarkers(gray)
             have = set(ids)
             for c, i in zip(c2, [] if i2 is None else i2.ravel().tolist()):
                 if i not in have:
@@ -313,18 +349,33 @@ class Locator:
             self._futile = (missing, 0) if not missing & set(ids) else (frozenset(), 0)
         else:
             self._futile = (futile, since + 1)
-        return [self._refine(gray, c) for c in corners], ids
+        return [self._refine(gray, c, i) for c, i in zip(corners, ids)], ids
 
-    def _refine(self, gray, c):
+    def _refine(self, gray, c, mid=None):
         """A detection's corners (1, 4, 2) float32, measured from its edges (corner_method "edges");
-        the detector's own where the edges cannot be (counted as edge_fallback)."""
+        the detector's own where the edges cannot be (counted as edge_fallback). A table marker
+        (mid) whose detected corners are where they were (REUSE_PX) and whose image patch has not
+        changed keeps its last measured corners: the camera is fixed, and edge fitting is most of a
+        full frame's time."""
         if self.corner_method != "edges":
             return c
+        c = np.asarray(c, np.float32).reshape(1, 4, 2)
+        key = mid if mid is not None and mid in self.field.markers else None
+        if key is not None:
+            hit, acc = self._refined.get(key), self._corners.get(key)
+            if (hit is not None and acc is not None and acc[1] >= REUSE_VIEWS
+                    and np.max(np.abs(hit[0] - c)) <= REUSE_PX):  # fmt: skip
+                self.counts["edge_reused"] += 1
+                self._reused.add(key)
+                return hit[1]
         out, ok = edge_corners.refine(gray, c, self.field.dictionary.markerSize, self.calib)
         if not ok:
             self.counts["edge_fallback"] += 1
-            return c
-        return out.reshape(1, 4, 2).astype(np.float32)
+            out = c
+        out = np.asarray(out, np.float32).reshape(1, 4, 2)
+        if key is not None:
+            self._refined[key] = (c.copy(), out)
+        return out
 
     def _detect_roi(self, gray, mid, tr, t):
         r = self.field.robot(mid)
