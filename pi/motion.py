@@ -33,19 +33,14 @@ import numpy as np
 
 from pi import clearance
 from portable import mecanum
+from portable.angles import wrap
 
 _STEP_MM = 2.0  # sample spacing along the path (q metric)
 # The final approach stops driving an axis once its error is within this share of its tolerance: the
 # smallest move the wheels make past their dead band (min_duty) is about one tolerance wide, so a
 # narrower band would hunt from side to side.
 _HOLD = 0.75
-_TWO_PI = 2.0 * math.pi
 _RESUME_MM = 20.0  # a motion standing for an opponent goes on once this much more way is free
-
-
-def wrap(a):
-    """Angle in [-pi, pi) (rad)."""
-    return (a + math.pi) % _TWO_PI - math.pi
 
 
 class Limits:

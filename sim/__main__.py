@@ -2,28 +2,27 @@
 
     python -m sim run --scenario thesis_complex [--seed N] [--mode lockstep|realtime]
                       [--json OUT.json] [--plot OUT.png] [--live]
-    python -m sim eval [--scenarios a,b] [--out out/eval]     every shipped scenario, one table
+    python -m sim eval [--scenarios a,b] [--out out/eval] [--jobs N]   every shipped scenario, one table
     python -m sim list                                         the shipped scenarios
     python -m sim demo                                         what `make demo` runs
 
-Scenarios are files (sim/scenarios/*.json, or any path): see the README's "Scenarios".
+Scenarios are files (sim/scenarios/*.json, or any path): see docs/sim.md.
 """
 
 import argparse
+import concurrent.futures
 import json
 import os
 import sys
 
-from portable.angles import wrap
-
 try:
     import matplotlib  # noqa: F401 - the plots; checked here so the hint comes first
-    import numpy as np
+    import numpy  # noqa: F401 - the same
 
     from pi.plots import summary_plot
     from pi.progress import Progress
     from sim import kidnap, report, scenario
-    from sim.metrics import event_metrics, opponent_clearance, safety_metrics
+    from sim.run import eval_one, run_one, training_scenario
 except ModuleNotFoundError as _e:
     sys.exit(
         "sim: this Python (%s) has no %s: the simulator needs the development set. Run `make setup`"
@@ -32,163 +31,6 @@ except ModuleNotFoundError as _e:
     )
 
 OUT = "out"
-
-
-def camera_from_log(log_path, cam_log, sc):
-    """Realtime camera figures from the supervisor's CAMERA rows against the world's capture log."""
-    from pi.logs import read_log
-
-    log = read_log(log_path)
-    caps = np.array([c[:4] for c in cam_log]).reshape(-1, 4)
-    rows = [r for _t, k, r in log.inputs if k == "camera"]
-    if not rows or not len(caps):
-        return {
-            "poses": 0,
-            "frames": int(len(caps)),
-            "flip_rate": 0.0,
-            "pos_mean_err_mm": None,
-            "latency_ms": None,
-        }
-    # The vision server does not pass capture times through, so each pose is matched to the capture,
-    # within 0.5 s before its arrival, whose true pose it is closest to: that gives its true delay.
-    errs, flips, lats, dlys = [], 0, [], []
-    for r in rows:
-        win = np.nonzero((caps[:, 0] <= r[0]) & (caps[:, 0] >= r[0] - 0.5))[0]
-        if not len(win):
-            continue
-        d = np.hypot(r[1] - caps[win, 1], r[2] - caps[win, 2])
-        dth = np.abs(wrap(r[3] - caps[win, 3]))
-        score = d + 100.0 * dth  # 1 degree weighs like 1.7 mm
-        i = int(np.argmin(score))
-        if d[i] > 20.0:
-            flips += 1
-        else:
-            errs.append(float(d[i]))
-            lats.append(r[0] - caps[win[i], 0])
-            dlys.append(r[0] - r[4] - caps[win[i], 0])  # less the age the datagram carries
-    # Issue 14: latency_ms (arrival at the supervisor minus capture) includes the vision server's
-    # processing, which the datagram's age already reports; delay_ms (less the age) is what
-    # cam_delay is, the figure to compare with the delay pi.tune or the online estimate learn.
-    return {
-        "poses": len(rows),
-        "frames": int(len(caps)),
-        "flip_rate": flips / len(rows),
-        "pos_mean_err_mm": float(np.mean(errs)) if errs else None,
-        "latency_ms": float(np.mean(lats) * 1000),
-        "delay_ms": float(np.median(dlys) * 1000) if dlys else None,
-    }
-
-
-def save_truth(log_path, truth):
-    """Ground truth beside the supervisor's log (LOG.truth.csv), for pi.tune's before/after table."""
-    np.savetxt(
-        log_path + ".truth.csv",
-        truth[:, :4],
-        delimiter=",",
-        header="t_s,x_mm,y_mm,theta_rad",
-        comments="",
-    )
-
-
-def training_scenario(k, seed):
-    """The k-th of the thesis' kind of training runs: lines in several directions, gentle and sharp
-    curves, spins, and combinations (seeded)."""
-    rng = np.random.default_rng(seed * 1000 + k)
-    kinds = ("line", "curve", "spin", "combo")
-    kind = kinds[k % 4]
-    segs = []
-    if kind == "line":
-        ang = rng.uniform(0, 2 * np.pi)
-        v = rng.uniform(200, 600)
-        segs = [
-            {"vx": v * np.cos(ang), "vy": v * np.sin(ang), "t": 2.0},
-            {"stop": 1.0},
-            {"vx": -v * np.cos(ang), "vy": -v * np.sin(ang), "t": 2.0},
-            {"stop": 1.0},
-        ]
-    elif kind == "curve":
-        sharp = rng.random() < 0.5
-        segs = [
-            {"vx": 350, "wz_deg": (120 if sharp else 40) * rng.choice([-1, 1]), "t": 3.0},
-            {"stop": 1.0},
-            {"vx": 300, "vy": 100, "wz_deg": (90 if sharp else 25) * rng.choice([-1, 1]), "t": 2.5},
-            {"stop": 1.0},
-        ]
-    elif kind == "spin":
-        segs = [
-            {"wz_deg": rng.uniform(90, 240), "t": 2.0},
-            {"stop": 0.5},
-            {"wz_deg": -rng.uniform(90, 240), "t": 2.0},
-            {"stop": 1.0},
-        ]
-    else:
-        segs = [
-            {"vx": 300, "t": 1.5},
-            {"wz_deg": 120, "t": 1.0},
-            {"vy": -250, "wz_deg": 45, "t": 2.0},
-            {"stop": 0.7},
-            {"vx": -300, "vy": 150, "t": 1.5},
-            {"stop": 1.0},
-        ]
-    import tempfile
-
-    d = {
-        "name": "train_%02d_%s" % (k, kind),
-        "description": "training run %d (%s)" % (k, kind),
-        "seed": int(seed * 100 + k),
-        "start": {
-            "x": float(rng.uniform(900, 2100)),
-            "y": float(rng.uniform(700, 1300)),
-            "theta_deg": float(rng.uniform(-180, 180)),
-        },
-        "segments": segs,
-    }
-    path = os.path.join(tempfile.mkdtemp(prefix="sim-train-"), d["name"] + ".json")
-    with open(path, "w") as f:
-        json.dump(d, f, default=float)
-    return path
-
-
-def run_one(sc, mode, out_dir, json_path=None, plot_path=None, progress=print, live=False):
-    if mode == "lockstep":
-        from sim import lockstep
-
-        rec = {}
-        truth, log_path, camera, wall, motion = lockstep.run(sc, out_dir, progress, record=rec)
-        save_truth(log_path, truth)
-        result, estimates = report.assemble(
-            sc, truth, log_path, camera.stats(), mode, wall, motion=motion
-        )
-        if sc["opponents"]:
-            opp = camera.opponent_stats()
-            result["opponents"] = {"mistaken_for_ours": camera.mistaken,
-                                   "rmse_mm": {k: v["rmse_mm"] for k, v in opp.items()},
-                                   "poses": {k: v["poses"] for k, v in opp.items()}}  # fmt: skip
-            result["opponents"].update(opponent_clearance(sc, truth, camera.opponents.values()))
-        if sc["events"]:
-            result["events"] = event_metrics(sc, estimates["ekf"], truth, camera.cam_log)
-        if rec["safety"]["latches"] or sc["match"]:
-            result.update(safety_metrics(truth, rec["safety"], sc))
-        cam_log = camera.log
-    else:
-        from sim import realtime
-
-        truth, log_path, status, cam_log, t_start, wall, motion = realtime.run(
-            sc, out_dir, progress, live
-        )
-        save_truth(log_path, truth)
-        # Scenario time: the supervisor's and the world's clocks are both monotonic; start at 0.
-        truth = truth.copy()
-        truth[:, 0] -= t_start
-        stats = camera_from_log(log_path, cam_log, sc)
-        result, estimates = report.assemble(
-            sc, truth, log_path, stats, "realtime", wall, t_start, motion=motion
-        )
-        result["links"] = status.get("links")
-        result["t_start"] = t_start
-        cam_log = [(c[0] - t_start, c[1], c[2], c[3], c[1], c[2], c[3], None) for c in cam_log]
-    report.write(result, estimates, truth, cam_log, json_path, plot_path)
-    return result
 
 
 def print_table(results):
@@ -218,30 +60,28 @@ def cmd_run(args):
 
 def cmd_eval(args):
     names = args.scenarios.split(",") if args.scenarios else scenario.names()
-    results = []
     scs = [scenario.load(name, seed=args.seed) for name in names]
-    prog = Progress("eval", sum(scenario.duration(sc) for sc in scs), "s simulated")  # i18
-    for k, (name, sc) in enumerate(zip(names, scs)):
-        if k:
-            prog.done(scenario.duration(scs[k - 1]), "done: %s" % names[k - 1])
-        print("eval [%d/%d] %s" % (k + 1, len(names), name), flush=True)
-        d = os.path.join(args.out, name)
-        results.append(
-            run_one(
-                sc,
-                "lockstep",
-                d,
-                os.path.join(d, "result.json"),
-                os.path.join(d, "plot.png"),
-                progress=None,
-            )
-        )
+    prog = Progress("eval", sum(scenario.duration(sc) for sc in scs), "s simulated")
+    jobs = max(1, min(args.jobs or os.cpu_count() or 1, len(names)))
+    print("eval: %d scenarios on %d process%s" % (len(names), jobs, "es" if jobs > 1 else ""),
+          flush=True)  # fmt: skip
+    results = [None] * len(names)
+    meta = report.run_meta()  # the commit, date and machine of this evaluation
+    with concurrent.futures.ProcessPoolExecutor(jobs) as pool:
+        todo = {pool.submit(eval_one, sc, os.path.join(args.out, name)): k
+                for k, (name, sc) in enumerate(zip(names, scs))}  # fmt: skip
+        for n, fut in enumerate(concurrent.futures.as_completed(todo)):
+            k = todo[fut]
+            results[k] = fut.result()
+            print("eval [%d/%d] %s" % (n + 1, len(names), names[k]), flush=True)
+            prog.done(scenario.duration(scs[k]), "done: %s" % names[k])
     os.makedirs(args.out, exist_ok=True)
     print("eval: the 1 m kidnap (sim/kidnap.py), every estimator", flush=True)
     kid_md, kid = kidnap.table()
     with open(os.path.join(args.out, "summary.json"), "w") as f:
         json.dump(results, f, indent=1)
-    prog.done(scenario.duration(scs[-1]), "done: %s" % names[-1])
+    with open(os.path.join(args.out, "meta.json"), "w") as f:
+        json.dump(meta, f, indent=1)
     with open(os.path.join(args.out, "kidnap.json"), "w") as f:
         json.dump({"jump_mm": 1000.0, "tol_mm": 30.0, "recovery_s": kid}, f, indent=1)
     md = (
@@ -425,6 +265,8 @@ def main(argv=None):
     e.add_argument("--scenarios", help="comma-separated names (default: all shipped)")
     e.add_argument("--seed", type=int, help="seed of every run (default: each scenario's)")
     e.add_argument("--out", default=os.path.join(OUT, "eval"), help="(default: %(default)s)")
+    e.add_argument("--jobs", type=int, default=0,
+                   help="scenarios played at once, one process each (default: one per core)")  # fmt: skip
     d = sub.add_parser("demo", help="the complex path in realtime mode (what make demo runs)")
     d.add_argument("--seed", type=int, help="seed of the runs (default: the scenarios')")
     rec = sub.add_parser("record", help="record a training set for pi.tune (varied lockstep runs)")

@@ -4,8 +4,11 @@ The supervisor ran the default filter live and logged every input; the other est
 replays of that log (pi.replay), so all of them see exactly the same data.
 """
 
+import datetime
 import json
 import os
+import platform
+import subprocess
 import time
 
 import numpy as np
@@ -242,3 +245,17 @@ def table(results):
                 len(sf.get("refused", [])), "-" if m.get("end_stop_s") is None else
                 "%.3f" % m["end_stop_s"], f(m.get("moved_after_end_mm"))))  # fmt: skip
     return "\n".join(lines)
+
+
+def run_meta():
+    """Where a recording comes from: commit, UTC date, machine, cores, load average."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
+                                text=True, timeout=10).stdout.strip() or "?"  # fmt: skip
+    except OSError:
+        commit = "?"
+    load = "%.1f" % os.getloadavg()[0] if hasattr(os, "getloadavg") else "?"
+    date = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
+    return {"commit": commit, "date": date, "machine": platform.machine(), "cores": os.cpu_count(),
+            "load": load}  # fmt: skip

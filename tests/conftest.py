@@ -25,7 +25,7 @@ def _shared_dir(tmp_path_factory):
 @pytest.fixture(scope="session")
 def shipped_run(tmp_path_factory):
     from sim import scenario
-    from sim.__main__ import run_one
+    from sim.run import run_one
 
     root = _shared_dir(tmp_path_factory)
     mine = {}

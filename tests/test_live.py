@@ -63,7 +63,7 @@ async def _foxglove_client(port, topics, want, timeout=8.0):
 @pytest.fixture(scope="module")
 def sim_run(tmp_path_factory):
     """One short lockstep run (CSV + MCAP + truth): (csv path, mcap path, the sim's result)."""
-    from sim.__main__ import run_one
+    from sim.run import run_one
     from tests.test_sim import _short
 
     sc = _short("thesis_forward")

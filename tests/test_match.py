@@ -105,7 +105,7 @@ def _cut(sc, seconds, tail_stop):
 def short_match(tmp_path_factory):
     """match_events cut to 11 s: both opponents, the mast bumped at 2.5 s while driving, the robot
     carried 600 mm away at 6 s."""
-    from sim.__main__ import run_one
+    from sim.run import run_one
 
     sc = _cut(scenario.load("match_events"), 4.5, 6.5)
     ev = {e["kind"]: e for e in sc["events"]}
@@ -141,7 +141,7 @@ def test_no_opponent_marker_is_taken_for_ours_and_opponents_are_tracked(short_ma
 
 
 def test_motion_blur_at_900_mm_s_gives_no_flips(tmp_path):
-    from sim.__main__ import run_one
+    from sim.run import run_one
 
     sc = _cut(scenario.load("fast"), 2.0, 0.5)  # 900 mm/s for 2 s
     sc["camera"]["exposure_ms"] = 8.0

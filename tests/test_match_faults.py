@@ -86,7 +86,7 @@ def _reboot_scenario(tmp_path):
 def test_a_lift_board_reboot_mid_run_is_fused_again_at_once_and_the_next_goto_arrives(tmp_path):
     """The real firmware on simulated boards: the lift/IMU board reboots at 8 s (300 ms down, then
     its clock, IMU driver and BNO086 start from nothing); a goto starts ~4 s later."""
-    from sim.__main__ import run_one
+    from sim.run import run_one
 
     r = run_one(_reboot_scenario(tmp_path), "lockstep", str(tmp_path / "run"), progress=None)
     log = read_log(r["log"])

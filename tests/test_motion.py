@@ -12,6 +12,7 @@ from firmware.chassis_esp32.motors import duty_to_u16
 from pi import motion, motion_api
 from pi.settings import SUPERVISOR, motion_settings
 from portable import mecanum
+from portable.angles import wrap
 
 MS = motion_settings()
 SUP = {row[0]: row[1] for row in SUPERVISOR}
@@ -126,7 +127,7 @@ def test_random_goals_with_a_simple_plant_arrive_in_time_without_overshoot():
         res, tr = _drive(_goal(x, y, th), start)
         assert res["state"] == "arrived", res
         assert math.hypot(tr[-1, 0] - x, tr[-1, 1] - y) <= MS.pos_tol
-        assert abs(motion.wrap(tr[-1, 2] - th)) <= MS.yaw_tol
+        assert abs(wrap(tr[-1, 2] - th)) <= MS.yaw_tol
         d = np.array([x - start[0], y - start[1]])
         past = (tr[:, :2] - (x, y)) @ (d / np.linalg.norm(d))
         assert past.max() <= 1.0  # mm beyond the target along the way in
@@ -232,7 +233,7 @@ def test_goto_segments_of_the_ideal_stream_generator_run_the_controller_closed_l
     d = generate(segs, start=(600.0, 600.0, 0.0), seed=3)
     assert segs[1].outcome["state"] == "arrived" and segs[2].outcome["state"] == "arrived"
     x, y, th = d["truth"][-1]
-    assert math.hypot(x - 1900, y - 1300) <= MS.pos_tol and abs(motion.wrap(th - 1.5)) <= MS.yaw_tol
+    assert math.hypot(x - 1900, y - 1300) <= MS.pos_tol and abs(wrap(th - 1.5)) <= MS.yaw_tol
     est = run(registry.make("ekf", {"imu_x": 120.0, "imu_y": 140.0}), events(d))
     assert math.hypot(est[-1, 1] - x, est[-1, 2] - y) < 5.0  # the streams are consistent with it
 

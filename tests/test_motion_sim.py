@@ -9,7 +9,7 @@ import pytest
 
 from pi.client import ApiError, Client
 from sim import scenario
-from sim.__main__ import run_one
+from sim.run import run_one
 from tests.test_supervisor import rig  # noqa: F401 - the pseudo-terminal supervisor fixture
 
 # The shipped motion scenarios without opponents (those that give way are judged in test_give_way_sim).

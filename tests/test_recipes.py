@@ -11,7 +11,7 @@ import pytest
 
 from pi import tune
 from sim.__main__ import main as sim_main
-from sim.__main__ import run_one
+from sim.run import run_one
 from tests.test_sim import _short
 from vision_server.calibrate import Board, CalibrationError, calibrate, image_paths
 

@@ -292,7 +292,7 @@ def test_scenario_safety_events_are_checked_when_loaded(tmp_path):
 
 @pytest.mark.slow
 def test_the_shipped_safety_match_holds_the_latch_and_stops_at_the_end(tmp_path):
-    from sim.__main__ import run_one
+    from sim.run import run_one
 
     r = run_one(scenario.load("safety_match"), "lockstep", str(tmp_path), progress=None)
     assert r["safety"]["estops"] == 2 and r["safety"]["moved_after_estop_mm"] < 1.0, r["safety"]

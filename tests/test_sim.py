@@ -8,7 +8,7 @@ import pytest
 
 from sim import scenario
 from sim.__main__ import main as sim_main
-from sim.__main__ import run_one, training_scenario
+from sim.run import run_one, training_scenario
 
 SHORT_S = 7.0  # long scenarios are cut to this many seconds of segments
 

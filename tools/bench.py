@@ -14,6 +14,7 @@ import sys
 import time
 
 from pi.progress import clock_text
+from sim.report import run_meta
 from tools.virtual_board import micropython_command
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -171,6 +172,7 @@ def main(argv=None):
     # i18: time left from the previous run's section times (out/bench/*.json), else from this run's
     before = {n: _last_wall(OUT / (n + ".json")) for n in names}
     t0 = time.monotonic()
+    meta = run_meta()  # the commit, date and machine of these figures
     for k, name in enumerate(names):
         left = [before[n] for n in names[k:]]
         if all(v is not None for v in left):
@@ -185,6 +187,7 @@ def main(argv=None):
             result = SECTIONS[name](args.seconds)
         result["printed"] = printed.getvalue()  # the tables as printed: docs/results.md shows them
         result["wall_s"] = time.monotonic() - t1
+        result["meta"] = meta
         path = OUT / (name + ".json")
         path.write_text(json.dumps(result, indent=1) + "\n")
         print("wrote", path.relative_to(ROOT))

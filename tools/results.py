@@ -16,17 +16,14 @@ recorded scenarios and checks that the code still gives them.
 """
 
 import argparse
-import datetime
 import json
 import math
-import os
 import pathlib
-import platform
 import re
-import subprocess
 import sys
 
 from sim.metrics import RECOVERED_MM
+from sim.report import run_meta
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 DATA = ROOT / "docs" / "results"
@@ -278,19 +275,6 @@ for _n in ("protocol", "imu", "filter", "vision", "supervisor"):
     RENDER[("bench", _n)] = bench_section(_n)
 
 
-def meta():
-    """Where a recording comes from: commit, UTC date, machine, cores, load average."""
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
-                                text=True, timeout=10).stdout.strip() or "?"  # fmt: skip
-    except OSError:
-        commit = "?"
-    load = "%.1f" % os.getloadavg()[0] if hasattr(os, "getloadavg") else "?"
-    date = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
-    return {"commit": commit, "date": date, "machine": platform.machine(), "cores": os.cpu_count(),
-            "load": load}  # fmt: skip
-
-
 def load(kind, data=DATA):
     path = pathlib.Path(data) / (kind + ".json")
     try:
@@ -319,7 +303,9 @@ def update(eval_dir, bench_dir, data=DATA):
     wrote = []
     summary = pathlib.Path(eval_dir) / "summary.json"
     if summary.is_file():
-        rec = {"meta": meta(), "results": json.loads(summary.read_text())}
+        meta_file = pathlib.Path(eval_dir) / "meta.json"
+        meta = json.loads(meta_file.read_text()) if meta_file.is_file() else run_meta()
+        rec = {"meta": meta, "results": json.loads(summary.read_text())}
         rec["kidnap"] = json.loads((pathlib.Path(eval_dir) / "kidnap.json").read_text())
         (data / "eval.json").write_text(json.dumps(rec, indent=1) + "\n")
         wrote.append(data / "eval.json")
@@ -330,7 +316,8 @@ def update(eval_dir, bench_dir, data=DATA):
         for b in benches:
             r = json.loads(b.read_text())
             rec["bench"][b.stem] = r
-        rec["meta"] = meta()
+        metas = [rec["bench"][b.stem].get("meta") for b in benches]
+        rec["meta"] = next((m for m in metas if m), None) or run_meta()
         path.write_text(json.dumps(rec, indent=1) + "\n")
         wrote.append(path)
     return wrote

@@ -35,10 +35,9 @@ from pi.filters import process as M
 from pi.filters import state as S
 from pi.filters.horizon import Accumulator, Buffers
 from pi.filters.predictor import PX, PY, OutputPredictor
-from pi.filters.process import wrap
+from portable.angles import wrap
 
 __all__ = ("Ekf", "Filter", "wrap", "yaw_from_quaternion")
-_TWO_PI = 2.0 * math.pi
 # An IMU yaw that jumps by more than this between two samples (less than imu_timeout apart), beyond
 # the turn the state expects, is the sensor's reference restarting (a BNO086 reset starts its game
 # rotation vector again at 0), not motion: the robot turns at most ~10 rad/s, 0.5 rad in 50 ms.

@@ -28,15 +28,11 @@ import numpy as np
 from pi.filters import process as M
 from pi.filters import state as S
 from pi.filters.ekf import MAX_STEP, Ekf
+from portable.angles import wrap
 
 PPX, PPY, PTH, PVX, PVY, PPSI = range(6)  # particle rows: mm, mm, rad, mm/s, mm/s, rad
 _ROWS = (S.PX, S.PY, S.TH, S.VX, S.VY, S.PSI)  # where each row goes in the published state
 INJECT_SPREAD = 2.0  # camera sigmas: injected particles hold the pose's own noise and a bit more
-_TWO_PI = 2.0 * math.pi
-
-
-def _wrap_arr(a):
-    return (a + math.pi) % _TWO_PI - math.pi
 
 
 def systematic_resample(w, u0):
@@ -105,7 +101,7 @@ class ParticleFilter(Ekf):
         (vx, vy) mm/s of the IMU point (table)."""
         k = len(idx)
         rng = self.rng
-        th = _wrap_arr(theta + sth * rng.standard_normal(k))
+        th = wrap(theta + sth * rng.standard_normal(k))
         cx = x + sxy * rng.standard_normal(k)
         cy = y + sxy * rng.standard_normal(k)
         c, sn = np.cos(th), np.sin(th)
@@ -116,7 +112,7 @@ class ParticleFilter(Ekf):
         p[PTH, idx] = th
         p[PVX, idx] = vx
         p[PVY, idx] = vy
-        p[PPSI, idx] = _wrap_arr(th - self._yaw) if self._yaw is not None else 0.0
+        p[PPSI, idx] = wrap(th - self._yaw) if self._yaw is not None else 0.0
 
     def _initialize(self, t, x, y, theta):
         super()._initialize(t, x, y, theta)
@@ -131,7 +127,7 @@ class ParticleFilter(Ekf):
         """Each particle's IMU yaw offset from the first IMU yaw (rad) after a start without one."""
         dt = max(0.0, t - self.t)
         p = self.p
-        p[PPSI] = _wrap_arr(p[PTH] + self._cmd[2] * dt - yaw)
+        p[PPSI] = wrap(p[PTH] + self._cmd[2] * dt - yaw)
         self._psi_known = True
         self._summarise()
 
@@ -142,8 +138,8 @@ class ParticleFilter(Ekf):
         for row in (PTH, PPSI):
             m[row] = math.atan2(float(np.sin(p[row]) @ w), float(np.cos(p[row]) @ w))
         D = p - m[:, None]
-        D[PTH] = _wrap_arr(D[PTH])
-        D[PPSI] = _wrap_arr(D[PPSI])
+        D[PTH] = wrap(D[PTH])
+        D[PPSI] = wrap(D[PPSI])
         C = (D * w) @ D.T
         x = np.zeros(S.N)
         x[list(_ROWS)] = m
@@ -184,11 +180,11 @@ class ParticleFilter(Ekf):
         sq = math.sqrt(dt)
         p[PPX] += j[0] * (s.pos_walk * sq)
         p[PPY] += j[1] * (s.pos_walk * sq)
-        p[PPSI] = _wrap_arr(p[PPSI] + j[2] * (s.psi_walk * sq))
+        p[PPSI] = wrap(p[PPSI] + j[2] * (s.psi_walk * sq))
         if yaw is not None:
-            p[PTH] = _wrap_arr(yaw + p[PPSI])
+            p[PTH] = wrap(yaw + p[PPSI])
         else:
-            p[PTH] = _wrap_arr(th + wz * dt)
+            p[PTH] = wrap(th + wz * dt)
 
     def _ekf_step(self, t):
         """One proposal step to t with the accumulated IMU (the scheduler's name for a step)."""
@@ -232,7 +228,7 @@ class ParticleFilter(Ekf):
         vy = p[PVY] - wz * rx
         ex = x - (p[PPX] - (c * rx - sn * ry))
         ey = y - (p[PPY] - (sn * rx + c * ry))
-        et = _wrap_arr(theta - th)
+        et = wrap(theta - th)
         return (ex * ex / (sxy * sxy + (ts * vx) ** 2) + ey * ey / (sxy * sxy + (ts * vy) ** 2)
                 + et * et / (sth * sth + (ts * wz) ** 2))  # fmt: skip
 

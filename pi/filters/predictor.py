@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 from pi.filters import state as S
-from pi.filters.process import wrap
+from portable.angles import wrap
 
 PX, PY, VX, VY = range(4)  # the predictor's row: mm, mm, mm/s, mm/s (IMU point, table frame)
 MAX_DT = 0.1  # s: a longer gap between IMU samples is not integrated

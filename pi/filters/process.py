@@ -13,13 +13,7 @@ import math
 import numpy as np
 
 from pi.filters import state as S
-
-_TWO_PI = 2.0 * math.pi
-
-
-def wrap(a):
-    """Angle in [-pi, pi)."""
-    return (a + math.pi) % _TWO_PI - math.pi
+from portable.angles import wrap
 
 
 def lever(x, r):

@@ -11,14 +11,12 @@ differences from the central point, so a spread across +-pi averages to the righ
 Sigma points: the scaled set (Van der Merwe), lambda = alpha^2 (N + kappa) - N.
 """
 
-import math
-
 import numpy as np
 
 from pi.filters import process as M
 from pi.filters import state as S
 from pi.filters.ekf import Ekf
-from pi.filters.process import wrap
+from portable.angles import wrap
 
 _ANGLES = (S.TH, S.PSI)  # state rows that are angles
 # The residual rows of each measurement that are angles (wrapped when averaged).
@@ -28,11 +26,6 @@ _RESIDUAL_ANGLES = {
     M.commanded_twist: (),
     M.zero_velocity: (),
 }
-_TWO_PI = 2.0 * math.pi
-
-
-def _wrap_arr(a):
-    return (a + math.pi) % _TWO_PI - math.pi
 
 
 def weights(n, alpha, beta, kappa):
@@ -58,7 +51,7 @@ def sigma_points(x, P, c):
     X[1 : len(x) + 1] = x + L.T
     X[len(x) + 1 :] = x - L.T
     for i in _ANGLES:
-        X[:, i] = _wrap_arr(X[:, i])
+        X[:, i] = wrap(X[:, i])
     return X
 
 
@@ -66,7 +59,7 @@ def mean_of(Y, wm, angles):
     """Weighted mean of rows Y; the columns in angles as wrapped offsets from row 0."""
     D = Y - Y[0]
     for i in angles:
-        D[:, i] = _wrap_arr(D[:, i])
+        D[:, i] = wrap(D[:, i])
     m = Y[0] + wm @ D
     for i in angles:
         m[i] = wrap(m[i])
@@ -77,7 +70,7 @@ def deviations(Y, m, angles):
     """Rows of Y minus m, the columns in angles wrapped."""
     D = Y - m
     for i in angles:
-        D[:, i] = _wrap_arr(D[:, i])
+        D[:, i] = wrap(D[:, i])
     return D
 
 
@@ -95,7 +88,7 @@ def transition_points(X, dt, ax, ay):
     X[:, S.PY] += X[:, S.VY] * dt + aty * h
     X[:, S.VX] += atx * dt
     X[:, S.VY] += aty * dt
-    X[:, S.TH] = _wrap_arr(th + X[:, S.OM] * dt)
+    X[:, S.TH] = wrap(th + X[:, S.OM] * dt)
     return X
 
 
