@@ -14,6 +14,7 @@ client's next request is served after that answer.
 import json
 import math
 
+from pi import names
 from protocol import schema
 
 MAX_LINE = 65536  # bytes in one request line
@@ -27,19 +28,7 @@ LIFT_VALUE_MAX = 3000.0  # mm or mm/s
 SERVO_MAX_DEG = 360.0
 SUBSCRIBE_HZ = (0.1, 1000.0)
 
-# Human words for the raw codes in status replies.
-CHASSIS_STATES = {schema.CHASSIS_IDLE: "idle", schema.CHASSIS_DRIVING: "driving",
-                  schema.CHASSIS_TIMEOUT: "link timeout (stopping)", schema.CHASSIS_ESTOP: "e-stop",
-                  schema.CHASSIS_NO_PEER: "waiting for the Pi (commands refused)"}  # fmt: skip
-LIFT_MODE_NAMES = {v: k for k, v in LIFT_MODES.items()}
-NODE_NAMES = {schema.NODE_PI: "pi", schema.NODE_CHASSIS: "chassis",
-              schema.NODE_LIFT_IMU: "lift_imu", schema.NODE_VISION: "vision"}  # fmt: skip
-FAULT_NAMES = {schema.F_FINGERPRINT: "protocol fingerprint mismatch",
-               schema.F_LINK_TIMEOUT: "link timeout", schema.F_BAD_COMMAND: "bad command",
-               schema.F_ESTOP: "e-stop", schema.F_IMU_RESET: "IMU reset",
-               schema.F_IMU_SEQ_GAP: "IMU sequence gap", schema.F_LIFT_STALL: "lift stalled",
-               schema.F_LIFT_LIMIT: "lift at a limit", schema.F_QUEUE_DROP: "queue full, dropped",
-               schema.F_NOT_HOMED: "lift not homed"}  # fmt: skip
+LIFT_MODE_NAMES = {v: k for k, v in LIFT_MODES.items()}  # a status's mode as a request names it
 
 
 class ApiError(ValueError):
@@ -250,7 +239,7 @@ def verdict_reply(msg_id, verdict, reason, a, b):
     what = "lift" if msg_id == schema.LIFT_CMD else "gripper"
     word = VERDICTS.get(verdict, "unknown")
     if verdict == schema.V_REFUSED:
-        return {"ok": False, "verdict": word, "reason": FAULT_NAMES.get(reason, "code %d" % reason),
+        return {"ok": False, "verdict": word, "reason": names.fault(reason),
                 "error": "the %s board refused: %s" % (what, REFUSAL_WHY.get(reason, "code %d"
                                                                           % reason))}  # fmt: skip
     out = {"ok": True, "verdict": word}
@@ -263,11 +252,11 @@ def verdict_reply(msg_id, verdict, reason, a, b):
     return out
 
 
-def names(msg_name, d):
+def in_words(msg_name, d):
     """A board status dict with words beside its codes (state_name, mode_name, fault_names)."""
     out = dict(d)
     if "state" in d and msg_name == "chassis_status":
-        out["state_name"] = CHASSIS_STATES.get(d["state"], "unknown")
+        out["state_name"] = names.chassis_state(d["state"])
     if "mode" in d and msg_name == "lift_status":
         out["mode_name"] = LIFT_MODE_NAMES.get(d["mode"], "unknown")
     if "faults" in d:
@@ -277,4 +266,4 @@ def names(msg_name, d):
 
 def fault_names(mask):
     """Names of the F_* bits set in mask."""
-    return [FAULT_NAMES.get(code, "fault %d" % code) for code in range(16) if mask & (1 << code)]
+    return [names.fault(code) for code in range(16) if mask & (1 << code)]

@@ -375,7 +375,7 @@ class Supervisor:
                 del self.faults[:-100]
                 self.counters["faults"] += 1
                 print("supervisor: fault %d (%s) from node %d (%s), detail %d" % (
-                    code, api.FAULT_NAMES.get(code, "?"), node, api.NODE_NAMES.get(node, "?"),
+                    code, names.fault(code), node, names.node(node),
                     detail), flush=True)  # fmt: skip
             elif msg_id == schema.SAFETY_STATUS:
                 self.guard.on_status(port.name, as_dict(msg_id, v), now)
@@ -799,11 +799,11 @@ class Supervisor:
                        **(f.gate_status() if hasattr(f, "gate_status") else {}),
                        **self.delay_status()},
             "imu_samples": self.counters["imu"],
-            "boards": {k: self._aged(k, api.names(k, v), now) if isinstance(v, dict) else v
+            "boards": {k: self._aged(k, api.in_words(k, v), now) if isinstance(v, dict) else v
                        for k, v in self.status.items()},
             "faults": self.faults[-10:],
-            "fault_log": [{"t": t, "node": n, "node_name": api.NODE_NAMES.get(n, "unknown"),
-                           "code": c, "name": api.FAULT_NAMES.get(c, "unknown"), "detail": d}
+            "fault_log": [{"t": t, "node": n, "node_name": names.node(n),
+                           "code": c, "name": names.fault(c), "detail": d}
                           for t, n, c, d in self.faults[-10:]],
             "opponents": {str(k): v for k, v in self.opponents.items()},
             "motion": self.motion.status(now, self._pose3()),

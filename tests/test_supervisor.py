@@ -9,6 +9,7 @@ import time
 
 import pytest
 
+from pi import names
 from pi.client import ApiError, Client
 from pi.supervisor import Supervisor
 from protocol import datagram, schema
@@ -249,7 +250,8 @@ def test_health_warns_when_inputs_degrade_and_status_has_words(tmp_path, capsys)
     assert "supervisor: health imu" in out and "degraded: camera_silent" in out
     assert set(st["health"]["warnings"]) == {"camera_silent", "imu_silent"}
     cs = st["boards"]["chassis_status"]
-    assert cs["state"] == 0 and cs["state_name"] == "idle" and cs["fault_names"] == ["e-stop"]
+    assert cs["state"] == 0 and cs["state_name"] == names.chassis_state(schema.CHASSIS_IDLE)
+    assert cs["fault_names"] == [names.fault(schema.F_ESTOP)]
     assert st["health"]["imu_stale"] and pose["imu_stale"] and pose["camera_stale"]
     assert st["links"]["chassis"]["up"] and not st["links"]["chassis"]["foreign"]
 
