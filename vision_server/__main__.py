@@ -30,6 +30,7 @@ from vision_server.field import Field, FieldError, Robot
 from vision_server.lens import Calibration, CalibrationError
 from vision_server.locator import CORNER_METHODS, Locator
 from vision_server.output import PoseSender
+from vision_server.server import Server
 from vision_server.sources import SourceError, open_source
 from vision_server.survey import SurveyError, field_text, report, survey
 
@@ -294,124 +295,15 @@ def cmd_run(args):
     src = open_source(args.source, loop=args.loop)
     loc = Locator(field, calib, recheck_every=args.recheck, full_every=args.full_every,
                   corners=args.corners)  # fmt: skip
-    sender = PoseSender(args.send, key)
     preview = None
     if args.preview_port is not None:
         from vision_server.preview import MjpegServer
 
         preview = MjpegServer(args.preview_port)
         print("run: preview at http://127.0.0.1:%d/" % preview.port)
-    frames = poses = bad_size = 0
-    warned_weak = probed = False
-    last_refused = None
-    # issue 14 (frame clock): --no-frame-clock stamps each pose with its frame's arrival
-    from vision_server.frameclock import FrameClock
-
-    fclock = None if args.no_frame_clock else FrameClock()
-    t_report = time.monotonic()
-    last_status = None
-    t_end = None if args.duration is None else time.monotonic() + args.duration
-    try:
-        while t_end is None or time.monotonic() < t_end:
-            f = src.read(timeout=1.0)
-            if f is None:
-                if getattr(src, "ended", False) or (
-                    hasattr(src, "paths") and src.i >= len(src.paths)
-                ):
-                    break
-                if src.status != last_status:
-                    print("run: source: %s" % src.status, flush=True)
-                    last_status = src.status
-                continue
-            gray = cv2.cvtColor(f.image, cv2.COLOR_BGR2GRAY) if f.image.ndim == 3 else f.image
-            try:
-                res = loc.process(gray, f.t)
-            except CalibrationError as e:
-                if (
-                    loc.frames == 0
-                ):  # no frame of its size yet: the calibration is not for this stream
-                    print("run: error: %s" % e, file=sys.stderr, flush=True)
-                    return 2
-                bad_size += 1
-                if bad_size == 1 or bad_size % 100 == 0:
-                    print("run: frame skipped: %s" % e, flush=True)
-                continue
-            frames += 1
-            problem = res.refused if loc.camera is None else None
-            if loc.camera is None and problem is None and not probed and loc.counts["full"] >= 3:
-                probed = True  # three full frames without a camera pose: the wrong dictionary?
-                if len(res.table_markers) < 2:
-                    problem = res.refused = sanity.dictionary_problem(gray, field)
-            if problem:  # never located, and what is seen cannot be this table: say why, stop
-                if preview is not None:
-                    from vision_server.preview import annotate
-
-                    preview.publish(annotate(f.image, res, field, calib, 0.0, res.ms))
-                print("run: error: %s" % problem, file=sys.stderr, flush=True)
-                return 3
-            if res.refused and res.refused != last_refused:
-                print("run: %s (the last plausible pose is kept)" % res.refused, flush=True)
-            last_refused = res.refused or last_refused
-            if res.camera_updated and res.camera.weak and not warned_weak:
-                print("run: camera pose WEAK (%s): poses are sent with the sigma it adds"
-                      % "; ".join(res.camera.weak_reasons), flush=True)  # fmt: skip
-            warned_weak = res.camera.weak if res.camera_updated else warned_weak
-            # issue 14 (frame clock): stamp poses with the fitted capture clock, not the arrival
-            t_stamp = fclock.arrive(f.t) if fclock is not None else f.t
-            for p in res.robots:
-                sender.send(p, t_stamp)
-                poses += 1
-            if preview is not None:
-                from vision_server.preview import annotate
-
-                preview.publish(
-                    annotate(
-                        f.image,
-                        res,
-                        field,
-                        calib,
-                        frames / max(time.monotonic() - t_report, 1e-3),
-                        res.ms,
-                    )
-                    if fclock is None
-                    else _clock_text(  # issue 14 (frame clock): fitted clock in the preview
-                        annotate(
-                            f.image,
-                            res,
-                            field,
-                            calib,
-                            frames / max(time.monotonic() - t_report, 1e-3),
-                            res.ms,
-                        ),
-                        fclock.text(),
-                    )  # fmt: skip
-                )
-            now = time.monotonic()
-            if now - t_report >= args.report_s:
-                cam = res.camera
-                print(
-                    "run: %.1f frames/s, %.1f poses/s, %.1f ms/frame, camera %s, source %s%s"
-                    % (
-                        frames / (now - t_report),
-                        poses / (now - t_report),
-                        res.ms,
-                        ("%.2f px reproj" % cam.reproj_px)
-                        + (", WEAK: %s" % "; ".join(cam.weak_reasons) if cam.weak else "")
-                        if cam
-                        else "NOT LOCATED (no table markers)",
-                        src.status,
-                        "" if fclock is None else ", " + fclock.text(),  # issue 14 (frame clock)
-                    ),
-                    flush=True,
-                )
-                frames = poses = 0
-                t_report = now
-    finally:
-        src.close()
-        sender.close()
-        if preview is not None:
-            preview.close()
-    return 0
+    server = Server(src, loc, PoseSender(args.send, key), field, calib, preview,
+                    frame_clock=not args.no_frame_clock, report_s=args.report_s)  # fmt: skip
+    return server.run(args.duration)
 
 
 def cmd_survey(args):
@@ -446,12 +338,6 @@ def cmd_survey(args):
         f.write(field_text(field, s, "from %d images" % len(s.views_used)))
     print("survey: wrote %s: use it as --field %s with every command" % (args.out, args.out))
     return 0
-
-
-def _clock_text(img, text):
-    """issue 14 (frame clock): the fitted clock's line at the preview's bottom left."""
-    cv2.putText(img, text, (10, img.shape[0] - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 255, 255), 2)
-    return img
 
 
 def cmd_measure_height(args):

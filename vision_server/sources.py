@@ -52,6 +52,11 @@ class FolderSource:
         self.errors = 0
         self.status = "ok"
 
+    @property
+    def ended(self):
+        """Every image read once and no --loop: the source has nothing more."""
+        return not self.loop and self.i >= len(self.paths)
+
     def read(self, timeout=1.0):
         while True:
             if self.i >= len(self.paths):
