@@ -51,7 +51,7 @@ def main(argv=None):
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    ap.add_argument("log", help="event log (.csv) or MCAP recording (.mcap) of a run")  # i18
+    ap.add_argument("log", help="event log (.csv) or MCAP recording (.mcap) of a run")
     ap.add_argument(
         "--model", choices=registry.MODELS, help="estimator to run (default: the log's)"
     )

@@ -134,7 +134,7 @@ SUPERVISOR = (
     ("camera_warn_s", 1.0, 0.1, 60.0, "s", "warn when our camera pose has been silent this long"),
     ("imu_warn_hz", 100.0, 1.0, 2000.0, "Hz", "warn when the IMU rate over the last second falls below this"),
     ("match_s", 100.0, 1.0, 600.0, "s", "match length the boards are armed with (Eurobot: 100 s)"),
-    # i18: live view and MCAP recordings (pi/logs/live.py, pi/logs/mcap_log.py)
+    # live view and MCAP recordings (pi/logs/live.py, pi/logs/mcap_log.py)
     ("log_format", "csv", None, None, "", "csv | mcap | both: the event log's file format(s)"),
     ("live", 0, 0, 1, "0/1", "1: serve the Foxglove live view (needs the foxglove-sdk package)"),
     ("live_host", "0.0.0.0", None, None, "", "live view WebSocket address"),

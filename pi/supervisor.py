@@ -167,7 +167,7 @@ class Supervisor:
             self.log_path = self.log_path[:-4] + "-%d.csv" % time.time_ns()
         self.pruned = logstore.prune(s.log_dir, s.log_keep_mb * 1e6, s.log_keep_days * 86400.0)
         self._next_prune = clock() + logstore.PRUNE_S
-        # i18: the CSV and/or MCAP log and the Foxglove live view, from settings (pi/logs/live.py)
+        # the CSV and/or MCAP log and the Foxglove live view, from settings (pi/logs/live.py)
         self.mcap_path = self.recorder = None
         try:
             log, self.live = live.open_outputs(self, registry.settings_dict(fs))
@@ -214,7 +214,7 @@ class Supervisor:
         self._running = True
         self._foreign = {}  # port name -> True while its board speaks another protocol
         self.health = Health(s, clock())
-        # ---- motion (issue 16): goto/path controller on the output predictor's pose ----
+        # ---- motion: goto/path controller on the output predictor's pose ----
         self.ms = motion_settings(cfg.get("motion"))
         self.motion = motion.Controller(self.ms, s.accel_lin, s.accel_ang)
         self.motion_owner = None  # the client that started the running motion (gets its events)
@@ -277,7 +277,7 @@ class Supervisor:
             self.chassis.link.send(schema.CHASSIS_CMD, (0, 0, 0.0))  # leave the robot still
         for p in (self.chassis, self.lift):
             p.close()
-        if self.live is not None:  # i18
+        if self.live is not None:
             self.live.close()
         self.log.close()
         for c in self.clients:
@@ -360,7 +360,7 @@ class Supervisor:
                 if msg_id == schema.IMU_SAMPLE:
                     self.counters["foreign_imu" if foreign else "unverified_imu"] += 1
                 continue
-            self.seen[port.name] = now  # motion (issue 16): link liveness
+            self.seen[port.name] = now  # motion: link liveness
             if msg_id == schema.HEARTBEAT:
                 if port.heartbeat_uptime(v[_HB_UPTIME]):
                     self._restarted(port, now, "its uptime went back")
@@ -557,7 +557,7 @@ class Supervisor:
             dt = 1.0 / s.cmd_hz
             self._next_cmd = now + dt
             vx, vy, wz = self._body_target(now)
-            if self.motion.active is not None:  # motion (issue 16)
+            if self.motion.active is not None:  # motion
                 vx, vy, wz = self._motion_step(now, dt)
             if s.stop_on_imu_loss and self._imu_lost(now) and registry.get(s.model).uses_imu:
                 vx = vy = wz = 0.0
@@ -594,7 +594,7 @@ class Supervisor:
                 self.expected = (0.0, 0.0, 0.0)  # settled: standstill can be declared
             if self.chassis.up:
                 feed(self.filter, "cmd", (now,) + tuple(now_twist), self.log)
-            self._motion_events()  # motion (issue 16)
+            self._motion_events()  # motion
             self._guard_events()
         if self.live is not None:  # the live view / MCAP scene, rate-limited inside
             self.log.guard(self.live.update, now)
@@ -757,7 +757,7 @@ class Supervisor:
                 "age_s": now - t}  # fmt: skip
         pose.update(ages)
         reply = {"ok": True, "pose": pose, **ages, "safety": self._safety_brief(now)}
-        if self.motion.active is not None:  # motion (issue 16): progress with every pose pushed
+        if self.motion.active is not None:  # motion: progress with every pose pushed
             reply["motion"] = self.motion.status(self.clock(), self._pose3())["active"]
         return reply
 
@@ -826,7 +826,7 @@ class Supervisor:
         d["stale"] = t is None or now - t > self.s.board_silent_s
         return d
 
-    # ---- motion (issue 16) -------------------------------------------------------------------------
+    # ---- motion -------------------------------------------------------------------------
     def _pose3(self):
         """(x mm, y mm, theta rad) of the robot centre now, or None."""
         return None if self.pose is None else (self.pose[1], self.pose[2], self.pose[3])

@@ -123,7 +123,7 @@ def tune(problem, progress=print, maxiter=25):
 
     history = []
     x = problem.to_x(problem.base)
-    # i18: time left, from the evaluations so far: two scans (21 and ~25), two descents of at most
+    # time left, from the evaluations so far: two scans (21 and ~25), two descents of at most
     # maxiter iterations of ~n+2 evaluations (finite-difference gradient and line search)
     n_scan = 46 if "cam_delay" in problem.names else 0
     prog = Progress("tune", n_scan + 2 * maxiter * (len(problem.names) + 2), "evaluations")

@@ -91,7 +91,7 @@ def cmd_eval(args):
     )
     with open(os.path.join(args.out, "summary.md"), "w") as f:
         f.write(md + "\n")
-    summary_plot(os.path.join(args.out, "summary.png"), results)  # i18
+    summary_plot(os.path.join(args.out, "summary.png"), results)
     print_table(results)
     print(kid_md + "\n")
     print("eval: wrote %s/summary.json, summary.md, summary.png, kidnap.json and a plot per scenario"
@@ -167,7 +167,7 @@ def cmd_demo(args):
     finally:
         load.stop()
     print_table([result])
-    if result.get("learnt_delay_ms") is not None:  # issue 14: learnt online while it drove
+    if result.get("learnt_delay_ms") is not None:  # learnt online while it drove
         print(
             "demo: camera delay learnt online %.0f ms +- %.0f (started from %.0f ms; the camera's "
             "delay less the datagram's age was %s ms)"

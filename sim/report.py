@@ -60,7 +60,7 @@ def assemble(sc, truth, log_path, camera_stats, mode, wall_s, t_start=0.0, motio
         "estimators": {n: estimator_metrics(e, truth, sc) for n, e in estimates.items()},
         "cpu_us_per_imu": cost,  # apart: timings differ run to run, the figures above do not
         "camera": camera_stats,
-        # The camera delay the filter learnt online (issue 14): its last value and 1-sigma (ms).
+        # The camera delay the filter learnt online: its last value and 1-sigma (ms).
         "learnt_delay_ms": log.delays[-1][1] * 1e3 if log.delays else None,
         "learnt_delay_sigma_ms": log.delays[-1][2] * 1e3 if log.delays else None,
         "log": log_path,

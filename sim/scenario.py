@@ -33,7 +33,7 @@ DEFAULTS = {
         "noise": 2.0,  # grey levels, 1-sigma
         "processing_ms": 8.0,  # vision server time per frame, reported as the datagram's age
         "blackouts": [],  # [[start s, end s], ...] no frames
-        # A phone as it really delivers (issue 14); the defaults are an ideal camera.
+        # A phone as it really delivers; the defaults are an ideal camera.
         "period_drift_ppm": 0.0,  # capture period = 1/fps x (1 + this x 1e-6)
         "latency_tail_ms": 0.0,  # mean of an exponential tail added to latency_ms (skew)
         "latency_steps": [],  # [[t s, add ms], ...] latency_ms changes by add from t on

@@ -26,7 +26,7 @@ def test_standing_robot_yaw_and_position_unbiased_over_the_table(mapper):
     # renderer, and OpenCV's sub-pixel corners on small far markers. Random standing poses over the
     # table, 200 mm from its edges: the figures are RMS 0.05 deg, max 0.25, position 0.06 mm.
     rng = np.random.default_rng(16)
-    rows = [mapper.measure(2390.0, 1391.0, 0.0, frames=1)]  # the spot of issue 16
+    rows = [mapper.measure(2390.0, 1391.0, 0.0, frames=1)]  # a goto target near the table's edge
     for _ in range(40):
         x, y = rng.uniform(200, 2800), rng.uniform(200, 1800)
         rows.append(mapper.measure(x, y, float(rng.uniform(-180, 180)), frames=1))

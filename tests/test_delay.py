@@ -1,4 +1,4 @@
-"""Camera timing as a phone delivers it (issue 14): the frame clock, the delay learnt online,
+"""Camera timing as a phone delivers it: the frame clock, the delay learnt online,
 starting while moving. Pure pieces on synthetic data; the rest on seeded lockstep scenarios."""
 
 import math
@@ -179,7 +179,7 @@ def test_a_phone_230ms_45ms_jitter_delay_80ms_off_is_learnt(tmp_path, cam_delay)
     # Learning costs little against knowing the delay: the same run replayed with the true delay
     # fixed. An absolute bound does not hold over seeds, as the run's own noise moves both (over
     # seeds 1-10 and 14: learnt 3.4-11.4 mm, learnt / known 0.76-1.88, median 1.14; 22 mm before
-    # the delay was learnt at all, issue 14).
+    # the delay was learnt at all).
     rmse = float(np.sqrt(np.mean(err[moving] ** 2)))
     known = registry.make(log.model or "ekf", dict(log.settings, delay_learn=0, cam_delay=truth))
     err0, moving0 = _errors(run(known, log.inputs), truth_xy)

@@ -68,7 +68,7 @@ def test_a_motion_stops_and_says_why_when_the_camera_is_lost_for_long(tmp_path):
     assert m["elapsed_s"] < 2.5  # about cam_timeout (1 s) + the fusion horizon after the blackout
 
 
-# The camera-blind gotos (issue 16: <= 10 mm with the last second before arrival dark). Blind, the
+# The camera-blind gotos (<= 10 mm with the last second before arrival dark). Blind, the
 # estimate trails the robot's final creep (the commanded-twist prior carries the slip's ~13 mm/s
 # velocity error of the braking for ~0.5 s), so the motion takes longer: measured 1.16 and 1.19 x the
 # profile time, bounded here at 1.25 x; overshoot bounded like the final error.

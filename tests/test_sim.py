@@ -133,8 +133,8 @@ def test_tuning_recovers_the_camera_delay_from_logs_alone(tmp_path):
         registry.settings_for("ekf", tomllib.loads(start.read_text())["filter"])
     )
     _nll, rmse_start = prob.evaluate(start_settings)
-    # The holdout's RMSE with the tuned settings against the true ones, over the training seeds 7-10
-    # (session 6): 0.89-1.67 x (the camera innovations' NLL puts the delay 2-5 ms short, and the
+    # The holdout's RMSE with the tuned settings against the true ones, over the training seeds 7-10:
+    # 0.89-1.67 x (the camera innovations' NLL puts the delay 2-5 ms short, and the
     # RMSE is steep in the delay). The 1.1 x this test asserted was a fit to seed 7: with the 0.25 s
     # horizon it failed on seed 9 (1.67 x), with the 0.2 s one on seeds 7 (1.24 x) and 9.
     # From the start (every setting 10 x off) it is 23 mm on seed 7; tuned 2.2, true 1.8.

@@ -386,7 +386,7 @@ def test_measure_height_from_size_and_from_a_known_point(rules, tmp_path, capsys
 
 
 def test_cli_from_another_directory_has_help_for_every_command(tmp_path, capsys):
-    # From another directory (issue 11: the bench was imported from the repository's bench/).
+    # From another directory (the bench was once imported from the repository's bench/).
     r = subprocess.run([sys.executable, "-m", "vision_server", "bench", "--help"], cwd=tmp_path,
                        capture_output=True, text=True, env={**os.environ, "PYTHONPATH": ""})  # fmt: skip
     assert r.returncode == 0 and "python -m vision_server bench" in r.stdout, r.stderr

@@ -103,7 +103,7 @@ def filters(seconds):
     )
     from bench.supervisor_bench import compare
 
-    lat = compare(rounds=2)  # i18: off, live view with a viewer, and live view + MCAP recording
+    lat = compare(rounds=2)  # off, live view with a viewer, and live view + MCAP recording
     _table(
         "Supervisor latency: IMU frame into the pty -> pose update on the API socket (2 runs pooled)",
         ["live view", "frames", "median ms", "p99 ms", "max ms", "viewer messages"],
@@ -169,7 +169,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
     names = args.only or list(SECTIONS)
-    # i18: time left from the previous run's section times (out/bench/*.json), else from this run's
+    # time left from the previous run's section times (out/bench/*.json), else from this run's
     before = {n: _last_wall(OUT / (n + ".json")) for n in names}
     t0 = time.monotonic()
     meta = run_meta()  # the commit, date and machine of these figures

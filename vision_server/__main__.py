@@ -453,7 +453,7 @@ def main(argv=None):
     r.add_argument("--report-s", type=float, default=2.0, help="status line period (s)")
     r.add_argument("--duration", type=float, help="stop after this many seconds")
     r.add_argument("--loop", action="store_true", help="loop an image folder")
-    r.add_argument(  # issue 14 (frame clock)
+    r.add_argument(  # the frame clock
         "--no-frame-clock",
         action="store_true",
         help="stamp poses with their frame's arrival, not the fitted capture clock",

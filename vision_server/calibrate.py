@@ -186,7 +186,7 @@ def load_views(paths, board, progress=None):
     """[(path, obj, img)] of the views where the board was found; image size (w, h)."""
     views, size = [], None
     misses = 0
-    prog = Progress("calibrate", len(paths), "images")  # i18: time left
+    prog = Progress("calibrate", len(paths), "images")  # time left
     for k, path in enumerate(paths):
         gray = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
         if gray is None:

@@ -137,7 +137,7 @@ class Ekf(Filter):
         self.s = s
         self.horizon = s.cam_delay + s.horizon_margin  # s behind the newest IMU sample
         # The camera delay (s) and its variance (s^2) while no state holds them (before the first
-        # pose): the setting, doubted by delay_sigma if it is learned (state DLY, issue 14).
+        # pose): the setting, doubted by delay_sigma if it is learned (state DLY).
         self._dly = (s.cam_delay, s.delay_sigma**2)  # not learnt: a constant no update touches
         self.r = np.array([s.imu_x, s.imu_y])
         self._ci = math.cos(s.imu_yaw)
@@ -568,7 +568,7 @@ class Ekf(Filter):
         d[S.DLY] = self._dly[1]
         # Starting while moving: the velocity is the commanded twist at t (the chassis follows it to
         # within the slip prior), doubted by that prior; the position by how far the robot moves in
-        # the delay's doubt on top (issue 14).
+        # the delay's doubt on top.
         vx, vy, wz = self._command_at(t)
         # Commands older than t are history: the velocity above already holds the newest of them.
         self._buf.commands_until(t)

@@ -38,7 +38,7 @@ def feed(filt, kind, row, log=None):
         filt.camera(row[0], row[1], row[2], row[3], row[4], row[5], row[6])
         if log is not None:
             log.camera(row[0], row[1], row[2], row[3], row[4], row[5], row[6])
-            if hasattr(filt, "delay"):  # the camera delay learnt online (issue 14)
+            if hasattr(filt, "delay"):  # the camera delay learnt online
                 log.delay(row[0], *filt.delay())
     elif kind == "imu_restart":
         filt.imu_restart(row[0])

@@ -13,7 +13,7 @@ OM = 5  # rad/s, yaw rate
 BX = 6  # mm/s^2, accelerometer bias, IMU frame x
 BY = 7  # mm/s^2, accelerometer bias, IMU frame y
 PSI = 8  # rad, table yaw minus IMU yaw (the game rotation vector starts anywhere and drifts)
-DLY = 9  # s, the camera's delay not in the datagram's age (learned online, issue 14)
+DLY = 9  # s, the camera's delay not in the datagram's age (learned online)
 N = 10
 
 POS = slice(PX, PY + 1)

@@ -262,7 +262,7 @@ class Publisher:
 
 
 def open_outputs(sup, filter_settings):
-    """i18: the run's log(s) and live view from sup.s: (log for runner.feed, Publisher or None).
+    """the run's log(s) and live view from sup.s: (log for runner.feed, Publisher or None).
 
     Sets sup.log_path (the CSV, or the MCAP file with log_format = "mcap"), sup.mcap_path and
     sup.recorder (the McapLog or None: the simulator adds its ground truth to it).
