@@ -43,7 +43,7 @@ def test_gotos_land_within_3_mm_and_half_a_degree_in_time(tmp_path):
     # Position, yaw and overshoot as the issue asks; time at 1.3x, not its 1.15x: over seeds 1-6
     # these two gotos take 1.01-1.23x (11 of 12 within 1.15x; with the 0.25 s fusion horizon
     # 0.95-1.31x, 8 of 12), a short goto losing a whole correction cycle when the estimate moves
-    # after the stop (docs/motors.md parts 3-5). The issue's bound is checked on the shipped
+    # after the stop (docs/motors.md). The 1.15x bound is checked on the shipped
     # scenarios (test_each_shipped_motion_scenario_meets_the_targets, MOTION_EVAL=1).
     _assert_done_when(r, time_factor=1.3)
 
