@@ -291,10 +291,8 @@ def test_scenario_safety_events_are_checked_when_loaded(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_shipped_safety_match_holds_the_latch_and_stops_at_the_end(tmp_path):
-    from sim.run import run_one
-
-    r = run_one(scenario.load("safety_match"), "lockstep", str(tmp_path), progress=None)
+def test_the_shipped_safety_match_holds_the_latch_and_stops_at_the_end(shipped_run):
+    r = shipped_run("safety_match")  # shared with tests/test_sim.py and tests/test_results.py
     assert r["safety"]["estops"] == 2 and r["safety"]["moved_after_estop_mm"] < 1.0, r["safety"]
     assert len(r["safety"]["refused"]) >= 9  # every motion request while latched or after the end
     assert r["match"]["end_stop_s"] <= 0.3 and r["match"]["moved_after_end_mm"] < 1.0, r["match"]
