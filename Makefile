@@ -36,10 +36,11 @@ $(VENV)/.installed-%: requirements-%.lock
 	$(PY) -m pip install --disable-pip-version-check -q --no-deps -e .
 	touch $@
 
-# pytest runs test files on JOBS worker processes (pytest-xdist; a file stays on one worker, so its
-# module fixtures run once): `make test JOBS=1` runs them in one process, in order.
+# pytest runs the tests on JOBS worker processes (pytest-xdist): a file's tests stay on one worker
+# (its module fixtures run once) but each long scenario test is dealt out alone (tests/conftest.py);
+# `make test JOBS=1` runs them in one process, in order.
 JOBS ?= 2
-PYTEST_JOBS = $(if $(filter 1,$(JOBS)),,-n $(JOBS) --dist loadfile)
+PYTEST_JOBS = $(if $(filter 1,$(JOBS)),,-n $(JOBS) --dist loadgroup)
 
 test: setup      ## portable tests on MicroPython, then all tests on CPython (JOBS=2 workers)
 	@command -v systemd-analyze >/dev/null || echo "make test: no systemd-analyze (apt-get install systemd): the unit check will be skipped"

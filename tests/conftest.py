@@ -13,6 +13,18 @@ import os
 import pytest
 
 
+def pytest_collection_modifyitems(config, items):
+    """Which tests share a worker under `pytest -n N --dist loadgroup` (make test): a slow test with
+    no module-scoped fixture is a unit of its own (the long scenario runs spread over the workers);
+    every other test stays with its file (a module fixture is then built once)."""
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        defs = info.name2fixturedefs.values() if info is not None else ()
+        by_module = any(d[-1].scope == "module" for d in defs if d)
+        alone = item.get_closest_marker("slow") is not None and not by_module
+        item.add_marker(pytest.mark.xdist_group(item.nodeid if alone else item.module.__name__))
+
+
 def _shared_dir(tmp_path_factory):
     base = tmp_path_factory.getbasetemp()
     if os.environ.get("PYTEST_XDIST_WORKER"):

@@ -124,13 +124,18 @@ def test_tuning_recovers_the_camera_delay_from_logs_alone(tmp_path):
     prob = tune.Problem(hold, "ekf", [], {})
     from pi.filters import registry
 
-    true_settings = registry.settings_dict(registry.settings_for("ekf", {"cam_delay": delay}))
+    # Judged as the tuner fits: with the settings it holds fixed (the delay learner off: it would
+    # correct a wrong cam_delay by itself and hide what the tuning found).
+    fixed = registry.get("ekf").tune_fixed
+    true_settings = registry.settings_dict(
+        registry.settings_for("ekf", dict(fixed, cam_delay=delay))
+    )
     _nll, rmse_true = prob.evaluate(true_settings)
     merged = dict(true_settings)
     merged.update(tuned)
     _nll, rmse_tuned = prob.evaluate(merged)
     start_settings = registry.settings_dict(
-        registry.settings_for("ekf", tomllib.loads(start.read_text())["filter"])
+        registry.settings_for("ekf", dict(fixed, **tomllib.loads(start.read_text())["filter"]))
     )
     _nll, rmse_start = prob.evaluate(start_settings)
     # The holdout's RMSE with the tuned settings against the true ones, over the training seeds 7-10:
