@@ -52,15 +52,20 @@ def _source(rec, command):
 
 
 def eval_filters(rec):
-    """Scenario x estimator: position and yaw errors against the truth."""
+    """Scenario x estimator position RMSE, then the default filter's other figures, per scenario."""
+    names = list(rec["results"][0]["estimators"]) if rec["results"] else []
+    rows = [[r["scenario"]] + [_f(r["estimators"][n]["pos_rmse_mm"]) for n in names]
+            for r in rec["results"]]  # fmt: skip
+    first = _md(["scenario: pos RMSE mm"] + names, rows)
     rows = []
     for r in rec["results"]:
-        for name, m in r["estimators"].items():
-            rows.append([r["scenario"], name, _f(m["pos_rmse_mm"]), _f(m["pos_max_mm"]),
-                         _f(m["final_pos_err_mm"]), _f(m["stop_err_mm"]), _f(m["yaw_rmse_deg"])])  # fmt: skip
-    head = ["scenario", "estimator", "pos RMSE mm", "pos max mm", "final mm",
-            "0.5 s after stops mm", "yaw RMSE deg"]  # fmt: skip
-    return _md(head, rows) + "\n\nFrom " + _source(rec, "python -m sim eval") + "."
+        m, cpu = r["estimators"][names[0]], r.get("cpu_us_per_imu", {})
+        rows.append([r["scenario"], _f(m["pos_max_mm"]), _f(m["final_pos_err_mm"]),
+                     _f(m["stop_err_mm"]), _f(m["yaw_rmse_deg"]), _f(cpu.get(names[0]), "%.0f"),
+                     " / ".join(_f(cpu.get(n), "%.0f") for n in names[1:])])  # fmt: skip
+    head = ["scenario: %s" % names[0], "pos max mm", "final mm", "0.5 s after stops mm",
+            "yaw RMSE deg", "CPU us / IMU sample", "the others' (%s)" % ", ".join(names[1:])]  # fmt: skip
+    return first + "\n\n" + _md(head, rows) + "\n\nFrom " + _source(rec, "python -m sim eval") + "."
 
 
 def eval_camera(rec):
@@ -113,15 +118,25 @@ def _flat(prefix, v, out):
 MATCH_KEYS = ("opponents", "events", "safety", "match")  # scenario metrics beyond the estimators'
 
 
+EVENT_KEYS = ("recovered_s", "max_err_mm", "camera_moved_seen_s", "camera_replaced_s")
+SKIP = (".poses", ".per_opponent", "safety.refused", "safety.requests")
+
+
 def eval_match(rec):
     """The metrics of the scenarios with opponents, events, e-stops or a match clock."""
     rows = []
     for r in rec["results"]:
         for key in MATCH_KEYS:
-            if key in r and r[key]:
-                out = {}
-                _flat(key, r[key], out)
-                rows += [[r["scenario"], k, v] for k, v in out.items() if ".poses" not in k]
+            if not r.get(key):
+                continue
+            if key == "events":
+                for e in r["events"]:
+                    rows.append([r["scenario"], "%s at %.1f s" % (e["kind"], e["t"]), ", ".join(
+                        "%s %s" % (k, _f(e[k], "%.3g")) for k in EVENT_KEYS if k in e)])  # fmt: skip
+                continue
+            out = {}
+            _flat(key, r[key], out)
+            rows += [[r["scenario"], k, v] for k, v in out.items() if not any(x in k for x in SKIP)]
     return _md(["scenario", "metric", "value"], rows) if rows else "(no such scenario recorded)"
 
 
