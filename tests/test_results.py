@@ -58,6 +58,9 @@ def test_the_code_still_gives_the_recorded_figures(name, shipped_run):
             if not _close(new["estimators"][est][k], m[k]):
                 stale.append("%s %s %s: recorded %s, now %s" % (name, est, k, m[k],
                                                                 new["estimators"][est][k]))  # fmt: skip
+    if not _close(new["camera"]["flip_rate"], old["camera"]["flip_rate"], rel=0.0, floor=0.002):
+        stale.append("%s camera flip rate: recorded %s, now %s" % (
+            name, old["camera"]["flip_rate"], new["camera"]["flip_rate"]))  # fmt: skip
     if not _close(new["camera"]["poses"], old["camera"]["poses"], rel=0.02, floor=1):
         stale.append("%s camera poses: recorded %s, now %s" % (name, old["camera"]["poses"],
                                                                new["camera"]["poses"]))  # fmt: skip
