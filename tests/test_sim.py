@@ -50,6 +50,10 @@ def test_each_shipped_scenario_runs_and_the_default_filter_wins(name, shipped_ru
         assert ekf < 5.0, r["estimators"]["ekf"]
     elif name == "far_camera":  # the robot is out of the camera's reach more than half the time
         assert ekf < 60.0, r["estimators"]["ekf"]
+    elif any(ev["kind"] == "kidnap" for ev in sc["events"]):
+        # Carried 600 mm by hand: the RMSE counts the carry (27 mm whole, as before); the recovery
+        # after each event is what tests/test_match_full.py holds (within 2 s).
+        assert ekf < 0.6 * e["vision_only"]["pos_rmse_mm"], r["estimators"]["ekf"]
     else:  # faster, turning: the harder ones
         assert ekf < 25.0, r["estimators"]["ekf"]
 
