@@ -86,6 +86,21 @@ class Safety:
             self.changed = True
         return True
 
+    def handle(self, msg_id, values, peer_ok):
+        """Apply an ESTOP, ESTOP_RELEASE or MATCH message; False if msg_id is none of them. An
+        ESTOP is honoured from any peer; a release or a match command only from ours (peer_ok)."""
+        if msg_id == schema.ESTOP:
+            self.trip(values[0])
+        elif msg_id != schema.ESTOP_RELEASE and msg_id != schema.MATCH:
+            return False
+        elif not peer_ok:
+            self.refused += 1
+        elif msg_id == schema.ESTOP_RELEASE:
+            self.release()
+        else:
+            self.command(values[0], values[1], values[2])
+        return True
+
     def command(self, cmd, duration_ms, elapsed_ms):
         """A MATCH message; False (refused) if it does not fit the state."""
         if cmd == schema.MATCH_ARM and self.match != RUNNING and duration_ms > 0:

@@ -82,18 +82,7 @@ class ChassisBoard:
             self.drive.release()
 
     def _handle(self, msg_id, values):
-        sf = self.safety
-        if msg_id == schema.ESTOP:
-            # Honoured from any peer, even one with another protocol version.
-            sf.trip(values[0])
-            self._guard()
-        elif msg_id == schema.ESTOP_RELEASE or msg_id == schema.MATCH:
-            if not self.link.peer_ok:
-                sf.refused += 1
-            elif msg_id == schema.ESTOP_RELEASE:
-                sf.release()
-            else:
-                sf.command(values[0], values[1], values[2])
+        if self.safety.handle(msg_id, values, self.link.peer_ok):  # e-stop, release, match
             self._guard()
         elif msg_id == schema.CHASSIS_CMD:
             self.test_ms = 0  # any command ends a wheel test

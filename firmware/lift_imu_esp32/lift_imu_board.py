@@ -131,18 +131,7 @@ class LiftImuBoard:
             self.duty_out = 0.0
 
     def _handle(self, msg_id, values, seq=0):
-        sf = self.safety
-        if msg_id == schema.ESTOP:  # honoured from any peer, like the chassis board
-            sf.trip(values[0])
-            self._guard()
-            return
-        if msg_id == schema.ESTOP_RELEASE or msg_id == schema.MATCH:
-            if not self.link.peer_ok:
-                sf.refused += 1
-            elif msg_id == schema.ESTOP_RELEASE:
-                sf.release()
-            else:
-                sf.command(values[0], values[1], values[2])
+        if self.safety.handle(msg_id, values, self.link.peer_ok):  # e-stop, release, match
             self._guard()
             return
         if msg_id == schema.HEARTBEAT:
@@ -155,7 +144,7 @@ class LiftImuBoard:
             return
         if msg_id != schema.LIFT_CMD and msg_id != schema.SERVO_CMD and msg_id != schema.LIFT_TEST:
             return
-        if not self.link.peer_ok or sf.blocked():
+        if not self.link.peer_ok or self.safety.blocked():
             self.refused += 1
             if msg_id != schema.LIFT_TEST:  # no heartbeat with our fingerprint yet
                 self._reply(msg_id, seq, schema.V_REFUSED, schema.F_FINGERPRINT, 0.0, 0.0)
