@@ -53,7 +53,9 @@ def test_a_delay_guessed_40_to_60_ms_off_is_learnt_from_one_start_and_stop(seed,
     fixed, _f, _e = _rmse(d, {"cam_delay": guess, "delay_learn": 0})
     learnt, f, _e = _rmse(d, {"cam_delay": guess})
     assert f.delay_adopted and abs(f.delay()[0] - 0.15) < 0.015, f.delay()
-    assert learnt < 0.5 * fixed and learnt < 2.0 * known, (learnt, fixed, known)
+    # The stamps' 25 ms floor (a phone's jitter) makes this clean camera's first poses teach the
+    # delay more slowly than their real 0 ms would: up to ~2.3x the known delay's RMSE here.
+    assert learnt < 0.5 * fixed and learnt < 2.5 * known, (learnt, fixed, known)
 
 
 def test_the_stamp_jitter_is_learnt_from_the_innovations():
@@ -63,7 +65,7 @@ def test_the_stamp_jitter_is_learnt_from_the_innovations():
     assert 0.03 < f.time_sigma < 0.08, f.time_sigma
     assert learnt < 0.8 * setting, (learnt, setting)
     _r, f0, _e = _rmse(generate(BUSY, seed=7, cam_delay=0.2), {"cam_delay": 0.2})
-    assert f0.time_sigma < 0.02  # a steady camera keeps the setting's floor (0.015)
+    assert f0.time_sigma == f0.s.cam_time_sigma  # a steady camera keeps the setting's floor
 
 
 def test_every_camera_pose_s_nis_is_logged_and_an_outlier_is_gated_in_the_open(tmp_path):
@@ -119,17 +121,23 @@ def test_every_estimator_has_a_colour_of_its_own():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="<= 10 mm moving is the goal: 7.0 mm on the filter's own "
-                   "branch, 12.9 mm on main after the vision and camera-noise changes merged beside "
-                   "it; not yet traced (strict: passing again fails this mark)")  # fmt: skip
-def test_a_phone_with_the_delay_guessed_80_ms_short_tracks_with_the_shipped_defaults(tmp_path):
+def test_a_phone_with_the_delay_guessed_80_ms_short_or_90_ms_long_tracks_with_the_shipped_defaults(
+        tmp_path):  # fmt: skip
     sc = scenario.load(os.path.join(DATA, "phone_guess.json"))
     assert set(sc["filter"]) == {"cam_delay"}  # the guess; everything else as shipped
     truth, log_path, _camera, _wall, _targets = lockstep.run(sc, str(tmp_path), progress=None)
-    est = np.array(read_log(log_path).estimates)
+    log = read_log(log_path)
     t = truth[:, 0]
     speed = np.hypot(np.gradient(truth[:, 1], t), np.gradient(truth[:, 2], t))
-    err = np.hypot(est[:, 1] - np.interp(est[:, 0], t, truth[:, 1]),
-                   est[:, 2] - np.interp(est[:, 0], t, truth[:, 2]))  # fmt: skip
-    moving = np.interp(est[:, 0], t, speed) > 50.0
-    assert math.sqrt(np.mean(err[moving] ** 2)) <= 10.0
+
+    def moving_rmse(est):
+        est = np.asarray(est)
+        err = np.hypot(est[:, 1] - np.interp(est[:, 0], t, truth[:, 1]),
+                       est[:, 2] - np.interp(est[:, 0], t, truth[:, 2]))  # fmt: skip
+        moving = np.interp(est[:, 0], t, speed) > 50.0
+        return math.sqrt(np.mean(err[moving] ** 2))
+
+    short = moving_rmse(log.estimates)  # the true delay is ~0.245 s: 0.15 is ~95 ms short
+    # The same inputs with the delay guessed ~90 ms long (the run is open loop: a replay is exact).
+    long = moving_rmse(run(registry.make("ekf", dict(log.settings, cam_delay=0.335)), log.inputs))
+    assert short <= 10.0 and long <= 10.0, (short, long)

@@ -60,9 +60,10 @@ def test_every_estimator_is_right_from_its_first_pose_at_any_heading(seed, headi
         assert m2 < 9.0 * 2, (name, ex, ey, cov[:2, :2])  # 2 dof: chi2(2) 99.99 % is 18.4
         pos, yaw = errors(est, d["t"], d["truth"])
         early = est[:, 0] < t0 + 1.0
-        assert pos[early].max() < 25.0, (name, pos[early].max())  # no wrong start to recover from
+        # No wrong start to recover from (one was ~120 mm for 0.5 s); the first second of a 2-3 rad/s
+        # spin with the IMU late tracks at up to ~20 mm (ekf) and ~25 mm (pf) with the stamps' floor.
+        assert pos[early].max() < 30.0, (name, pos[early].max())
         assert np.degrees(np.abs(yaw)).max() < 3.0, name
         rmse[name] = float(np.sqrt(np.mean(pos**2)))
     assert rmse["ukf"] <= max(1.1 * rmse["ekf"], rmse["ekf"] + 0.5), rmse
-    # The particle filter's velocity is its cloud's (no bias learnt while moving): 1.6-2.6x here.
-    assert rmse["pf"] <= max(3.0 * rmse["ekf"], rmse["ekf"] + 3.0), rmse
+    assert rmse["pf"] <= max(2.0 * rmse["ekf"], rmse["ekf"] + 3.0), rmse

@@ -59,9 +59,10 @@ class ParticleFilter(Ekf):
         self.resamples = 0
         self.injections = 0
         self._bias = [0.0, 0.0]  # mm/s^2, body frame: learned at standstill, not a particle state
-        # The camera delay: the particles carry none, an EKF beside them learns it (delay_learn)
-        # and the poses are stamped with its delay (its CPU is ~1/10 of the cloud's).
-        self.timing = Ekf(s) if s.delay_learn else None
+        # The camera delay and the accelerometer bias: the particles carry neither, an EKF beside
+        # them learns both (delay_learn, bias_from_ekf); the poses are stamped with its delay (its
+        # CPU is ~1/10 of the cloud's).
+        self.timing = Ekf(s) if s.delay_learn or s.bias_from_ekf > 0.0 else None
 
     # ---- the camera delay, from the EKF beside the cloud ------------------------------------------
     def imu(self, t, ax, ay, yaw):
@@ -175,7 +176,8 @@ class ParticleFilter(Ekf):
             atx = c * ax - sn * ay + e[0]
             aty = sn * ax + c * ay + e[1]
             rx, ry = self.r
-            bvx, bvy = vx_c - wz * ry, vy_c + wz * rx  # the IMU point's commanded body velocity
+            kc = 1.0 - s.slip_mean  # the rollers' mean slip, as in the EKF's prior
+            bvx, bvy = kc * vx_c - wz * ry, kc * vy_c + wz * rx  # the IMU point's body velocity
             k = min(1.0, dt / s.cmd_tau)
             p[PPX] += p[PVX] * dt + 0.5 * dt * dt * atx
             p[PPY] += p[PVY] * dt + 0.5 * dt * dt * aty
@@ -196,7 +198,13 @@ class ParticleFilter(Ekf):
         ax, ay, yaw = self._acc.take(self._yaw)
         still = self._standstill(t)
         dt = t - self.t
-        if still and dt > 0.0:  # at rest the IMU measures its own bias
+        tm = self.timing
+        if (self.s.bias_from_ekf > 0.0 and tm is not None and tm.initialized
+                and max(tm.P[S.BX, S.BX], tm.P[S.BY, S.BY]) < self.s.bias_from_ekf**2):  # fmt: skip
+            # The EKF beside the cloud learns the bias while moving too (its velocity states), once
+            # it is sure of it (its first seconds' bias also holds the start's model errors).
+            self._bias[0], self._bias[1] = float(tm.x[S.BX]), float(tm.x[S.BY])
+        elif still and dt > 0.0:  # at rest the IMU measures its own bias
             k = min(1.0, dt / self.s.bias_tau)
             self._bias[0] += k * (ax - self._bias[0])
             self._bias[1] += k * (ay - self._bias[1])
