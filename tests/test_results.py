@@ -82,3 +82,17 @@ def test_the_code_still_gives_the_recorded_figures(name, shipped_run):
                 name, a["kind"], a["recovered_s"], a["max_err_mm"], b["recovered_s"],
                 b["max_err_mm"]))  # fmt: skip
     assert not stale, "\n".join(stale) + "\n(make eval, then python -m tools.results --update)"
+
+
+def test_every_recorded_scenario_keeps_the_estimators_promises():
+    """docs/estimators.md: on every scenario the EKF tracks, the UKF is within 10 % of its position
+    RMSE and the particle filter within 2x (or 3 mm); the recording is the code's (checked above)."""
+    broken = []
+    for r in results.load("eval")["results"]:
+        est = r["estimators"]
+        ekf = est["ekf"]["pos_rmse_mm"]
+        if est["ukf"]["pos_rmse_mm"] > 1.1 * ekf + 0.05:  # the table's rounding
+            broken.append("%s ukf %s vs ekf %s" % (r["scenario"], est["ukf"]["pos_rmse_mm"], ekf))
+        if est["pf"]["pos_rmse_mm"] > max(2.0 * ekf, ekf + 3.0) + 0.05:
+            broken.append("%s pf %s vs ekf %s" % (r["scenario"], est["pf"]["pos_rmse_mm"], ekf))
+    assert not broken, broken
