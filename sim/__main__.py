@@ -60,7 +60,7 @@ def cmd_run(args):
 
 
 def cmd_eval(args):
-    names = args.scenarios.split(",") if args.scenarios else scenario.names()
+    names = args.scenarios.split(",") if args.scenarios else scenario.eval_names()
     scs = [scenario.load(name, seed=args.seed) for name in names]
     prog = Progress("eval", sum(scenario.duration(sc) for sc in scs), "s simulated")
     jobs = max(1, min(args.jobs or os.cpu_count() or 1, len(names)))
@@ -300,7 +300,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     try:
         if args.cmd == "list":
-            for n in scenario.names():
+            for n in scenario.eval_names():
                 print("%-18s %s" % (n, scenario.load(n)["description"]))
             return 0
         return {"run": cmd_run, "eval": cmd_eval, "demo": cmd_demo, "record": cmd_record}[args.cmd](

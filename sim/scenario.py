@@ -139,10 +139,23 @@ def _merge(base, over, where):
     return out
 
 
-def names():
+def names(sub=None):
+    """The shipped scenarios' names (those in SCENARIO_DIR, or with sub those in its folder sub,
+    named sub/NAME)."""
+    d = SCENARIO_DIR if sub is None else os.path.join(SCENARIO_DIR, sub)
     return sorted(
-        f.rsplit(".", 1)[0] for f in os.listdir(SCENARIO_DIR) if f.endswith((".json", ".toml"))
+        (f.rsplit(".", 1)[0] if sub is None else sub + "/" + f.rsplit(".", 1)[0])
+        for f in os.listdir(d)
+        if f.endswith((".json", ".toml"))
     )
+
+
+EVAL_FOLDERS = ("odometry",)  # shipped scenario folders `python -m sim eval` plays too
+
+
+def eval_names():
+    """What `python -m sim eval` plays by default: every shipped scenario, EVAL_FOLDERS' too."""
+    return names() + [n for sub in EVAL_FOLDERS for n in names(sub)]
 
 
 def load(name_or_path, **overrides):

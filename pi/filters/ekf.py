@@ -150,6 +150,7 @@ class Ekf(Filter):
         self.x = np.zeros(S.N)
         self.P = np.eye(S.N)
         self.t = None  # time of the EKF state, the fusion horizon (s)
+        self._t_full = None  # time of the last full EKF step when odometry steps came after it (s)
         self.initialized = False
         self._buf = Buffers()  # inputs not yet consumed by the EKF
         self._acc = Accumulator()  # IMU acceleration of the EKF step being accumulated
@@ -512,7 +513,16 @@ class Ekf(Filter):
                 continue
             self._track_accel_peak(t, math.hypot(bx - self.x[S.BX], by - self.x[S.BY]))
             self._commands_until(t)
-            self._odometry_until(t)
+            # Odometry inside this sample's interval: the state steps to its time first (a wheel
+            # speed fused at the wrong time is off by the acceleration x the gap, which the filter
+            # would take for a turned heading); the IMU's yaw is fused at the EKF's rate only.
+            for t_o, dt_o, revs in buf.odometry_until(t):
+                if acc.t < t_o and t - acc.t <= s.imu_timeout:
+                    if self._t_full is None:
+                        self._t_full = self.t
+                    acc.add(bx, by, yaw, t_o, s.imu_timeout)
+                    self._ekf_step(t_o, measure=False)
+                self._odo_step(t_o, dt_o, revs)
             # A camera pose captured inside this sample's interval: step exactly to its time.
             for t_c, z in buf.cameras_until(t):
                 if t_c > acc.t and t - acc.t > s.imu_timeout:
@@ -528,8 +538,9 @@ class Ekf(Filter):
                 self._camera_update(z)
                 self._last_cam_t = max(self._last_cam_t or t_c, t_c)
             acc.add(bx, by, yaw, t, s.imu_timeout)
-            if t - self.t >= step - STEP_SLACK:
+            if t - (self.t if self._t_full is None else self._t_full) >= step - STEP_SLACK:
                 self._ekf_step(t)
+                self._t_full = None
                 self._out.correct(self.x, self._k_ekf, self._k_in)
         # No IMU to carry the horizon (blackout): move it blind so measurements still fuse.
         if t_h > self.t and self._imu_stale(now):
@@ -553,8 +564,9 @@ class Ekf(Filter):
         self._accel_peak = max(mag, self._accel_peak * math.exp(-dt / self.s.zupt_accel_tau))
         self._accel_peak_t = t
 
-    def _ekf_step(self, t):
-        """Predict to t with the mean accumulated acceleration, then the IMU-yaw update."""
+    def _ekf_step(self, t, measure=True):
+        """Predict to t with the mean accumulated acceleration, then the IMU-yaw update (and the
+        standstill's) unless measure is False (a step to an odometry input's time)."""
         ax, ay, yaw = self._acc.take(self._yaw)
         if self.odo.n:
             th = self.x[S.TH]
@@ -568,6 +580,8 @@ class Ekf(Filter):
         if yaw is None:
             return
         self._yaw = yaw
+        if not measure:
+            return
         self._measure_scalar(M.imu_yaw, (yaw, self.s.imu_yaw_noise))
         if self._standstill(t):
             s = self.s
@@ -678,6 +692,7 @@ class Ekf(Filter):
                 d[S.POS] += (speed * math.sqrt(self._dly[1])) ** 2
         self.P = np.diag(d)
         self.t = t
+        self._t_full = None
         self._acc.t = t
         self._acc.clear()
         self.initialized = True

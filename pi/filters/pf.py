@@ -191,8 +191,9 @@ class ParticleFilter(Ekf):
         else:
             p[PTH] = wrap(th + wz * dt)
 
-    def _ekf_step(self, t):
-        """One proposal step to t with the accumulated IMU (the scheduler's name for a step)."""
+    def _ekf_step(self, t, measure=True):
+        """One proposal step to t with the accumulated IMU (the scheduler's name for a step; the
+        particles' yaw follows the IMU's at every step, measure or not)."""
         ax, ay, yaw = self._acc.take(self._yaw)
         still = self._standstill(t)
         dt = t - self.t
