@@ -47,6 +47,23 @@ def test_the_check_finds_a_stale_block_and_an_unknown_one(tmp_path):
     assert results.run(check=True, docs=[doc], data=data) == [p for p in problems if "unknown" in p]
 
 
+def test_a_merge_replaces_the_rows_of_its_scenarios_and_keeps_the_rest(tmp_path):
+    data, out = tmp_path / "results", tmp_path / "eval"
+    data.mkdir()
+    out.mkdir()
+    kid = {"jump_mm": 1000.0, "tol_mm": 30.0, "recovery_s": {"ekf": [0.5]}}
+    old = {"meta": {"commit": "old"}, "kidnap": kid,
+           "results": [{"scenario": "a", "v": 1}, {"scenario": "b", "v": 2}]}  # fmt: skip
+    (data / "eval.json").write_text(json.dumps(old))
+    (out / "summary.json").write_text(json.dumps([{"scenario": "b", "v": 3}, {"scenario": "c", "v": 4}]))
+    (out / "meta.json").write_text(json.dumps({"commit": "new"}))
+    results.update(out, tmp_path / "no-bench", data=data, merge=True)
+    rec = json.loads((data / "eval.json").read_text())
+    assert rec["meta"] == {"commit": "old"} and rec["kidnap"] == kid
+    assert [(r["scenario"], r["v"], r.get("meta")) for r in rec["results"]] == [
+        ("a", 1, None), ("b", 3, {"commit": "new"}), ("c", 4, {"commit": "new"})]
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", RECHECKED)
 def test_the_code_still_gives_the_recorded_figures(name, shipped_run):

@@ -9,6 +9,7 @@ A doc holds a block per table, between two lines, and this tool rewrites what is
 
 python -m tools.results             rewrite every block from docs/results/*.json
 python -m tools.results --update    first record out/eval and out/bench (what is there) in docs/results/
+python -m tools.results --update --merge   only replace (or add) the rows of the scenarios in out/eval
 python -m tools.results --check     exit 1 naming each block that differs from the recorded figures
 
 So a figure in the docs is always the recorded run's; tests/test_results.py re-runs some of the
@@ -151,6 +152,41 @@ def eval_kidnap(rec):
         k["jump_mm"], k["tol_mm"])  # fmt: skip
 
 
+ODOMETRY = (  # (what, scenario prefix, the figure) of the odometry table, one row each
+    ("camera blind 1.5 s and 3 s while driving: RMSE", "camera_blackout", "rmse"),
+    ("100 s match, the camera off after 1 s: error at the end", "match_camera_off", "final"),
+    ("shoved 80 mm in 0.5 s: back under %.0f mm after, worst error" % RECOVERED_MM, "push", "push"),
+)
+
+
+def _odometry_cell(r, figure):
+    if r is None:
+        return "-"
+    m = r["estimators"]["ekf"]
+    if figure == "rmse":
+        return _f(m["pos_rmse_mm"]) + " mm"
+    if figure == "final":
+        return _f(m["final_pos_err_mm"], "%.0f") + " mm"
+    ev = [e for e in r.get("events") or [] if e["kind"] == "push"]
+    if not ev:
+        return "-"
+    return "%s s, %s mm" % (_f(ev[0]["recovered_s"], "%.2f"), _f(ev[0]["max_err_mm"]))
+
+
+def eval_odometry(rec):
+    """The default filter with each kind of encoders (sim/scenarios/odometry/), and without."""
+    by = {r["scenario"]: r for r in rec["results"]}
+    rows = [[what, _odometry_cell(by.get(prefix), figure),
+             _odometry_cell(by.get(prefix + "_wheels"), figure),
+             _odometry_cell(by.get(prefix + "_tracking"), figure)]
+            for what, prefix, figure in ODOMETRY]  # fmt: skip
+    head = ["ekf", "without odometry", "drive-wheel encoders", "tracking wheels"]
+    metas = [by[n]["meta"] for n in by if "meta" in by[n] and n.endswith(("_wheels", "_tracking"))]
+    src = _source({"meta": metas[0]} if metas else rec, "python -m sim eval")
+    return _md(head, rows) + "\n\nLockstep, seeded; without odometry: the shipped `camera_blackout` " \
+        "(the same path). From %s." % src
+
+
 def _headline(rec):
     """(ekf, vision_only, ekf_thesis) pos RMSE ranges over the thesis' moving paths, mm."""
     by = {r["scenario"]: r["estimators"] for r in rec["results"]}
@@ -284,6 +320,7 @@ RENDER = {
     ("eval", "match"): lambda recs: eval_match(recs["eval"]),
     ("eval", "kidnap"): lambda recs: eval_kidnap(recs["eval"]),
     ("eval", "headline"): lambda recs: eval_headline(recs["eval"]),
+    ("eval", "odometry"): lambda recs: eval_odometry(recs["eval"]),
 }
 RENDER[("readme", "measured")] = readme_measured
 for _n in ("protocol", "imu", "filter", "vision", "supervisor"):
@@ -311,8 +348,18 @@ class Recordings(dict):
         return self[kind]
 
 
-def update(eval_dir, bench_dir, data=DATA):
-    """Record out/eval's and out/bench's results (those present) in data/*.json; the files written."""
+def merge_rows(rec, rows, meta):
+    """rec's results with rows (each stamped with meta: the run it came from) in place of the
+    recorded rows of the same scenarios, or after them; the rest of rec kept."""
+    new = {r["scenario"]: dict(r, meta=meta) for r in rows}
+    out = [new.pop(r["scenario"], r) for r in rec["results"]]
+    return dict(rec, results=out + [new[r["scenario"]] for r in rows if r["scenario"] in new])
+
+
+def update(eval_dir, bench_dir, data=DATA, merge=False):
+    """Record out/eval's and out/bench's results (those present) in data/*.json; the files written.
+    merge: eval's rows replace the recorded rows of their scenarios (`sim eval --scenarios`), the
+    other rows, the kidnap table and the recording's meta stay."""
     data = pathlib.Path(data)
     data.mkdir(parents=True, exist_ok=True)
     wrote = []
@@ -320,8 +367,12 @@ def update(eval_dir, bench_dir, data=DATA):
     if summary.is_file():
         meta_file = pathlib.Path(eval_dir) / "meta.json"
         meta = json.loads(meta_file.read_text()) if meta_file.is_file() else run_meta()
-        rec = {"meta": meta, "results": json.loads(summary.read_text())}
-        rec["kidnap"] = json.loads((pathlib.Path(eval_dir) / "kidnap.json").read_text())
+        rows = json.loads(summary.read_text())
+        if merge:
+            rec = merge_rows(load("eval", data), rows, meta)
+        else:
+            rec = {"meta": meta, "results": rows}
+            rec["kidnap"] = json.loads((pathlib.Path(eval_dir) / "kidnap.json").read_text())
         (data / "eval.json").write_text(json.dumps(rec, indent=1) + "\n")
         wrote.append(data / "eval.json")
     benches = sorted(pathlib.Path(bench_dir).glob("*.json"))
@@ -368,11 +419,14 @@ def main(argv=None):
     ap.add_argument("--check", action="store_true", help="only compare; exit 1 on a difference")
     ap.add_argument("--update", action="store_true",
                     help="first record out/eval and out/bench in docs/results/")  # fmt: skip
+    ap.add_argument("--merge", action="store_true",
+                    help="with --update: out/eval's rows replace those of their scenarios only "
+                    "(after `python -m sim eval --scenarios A,B`)")  # fmt: skip
     ap.add_argument("--eval", default=str(ROOT / "out" / "eval"), help="(default: %(default)s)")
     ap.add_argument("--bench", default=str(ROOT / "out" / "bench"), help="(default: %(default)s)")
     args = ap.parse_args(argv)
     if args.update:
-        for p in update(args.eval, args.bench):
+        for p in update(args.eval, args.bench, merge=args.merge):
             print("results: recorded %s" % p)
     problems = run(check=args.check)
     for p in problems:

@@ -34,7 +34,7 @@ import numpy as np
 from pi.filters import process as M
 from pi.filters import state as S
 from pi.filters.horizon import Accumulator, Buffers
-from pi.filters.odometry import Layout, SlipDetector, SlipLearner
+from pi.filters.odometry import Layout, SlipDetector, SlipLearner, YawDrift
 from pi.filters.predictor import PX, PY, OutputPredictor
 from portable.angles import wrap
 
@@ -211,6 +211,7 @@ class Ekf(Filter):
         self.odo = Layout(s)  # the encoders' geometry (odo_kind 'none': no odometry is fused)
         self.slip = SlipDetector(s)
         self.slip_cal = SlipLearner(s)  # drive wheels: their slip, learnt while the camera sees
+        self.drift = YawDrift(s)  # the IMU yaw's drift rate, learnt against the wheels' yaw
         self.odo_fused = 0
         self.odo_slipping = 0  # odometry inputs fused with their noise inflated (the wheels slip)
 
@@ -226,6 +227,8 @@ class Ekf(Filter):
         if self._last_imu_t is not None and t <= self._last_imu_t:
             self._refuse("imu_not_newer")
             return
+        if self.odo.n:
+            yaw = wrap(yaw - self.drift.correction(t))  # the drift the wheels showed taken out
         yaw = self._continuous_yaw(t, yaw)
         c, s = self._ci, self._si
         bx = 1000.0 * (c * ax - s * ay)  # IMU frame -> body frame, mm/s^2
@@ -610,13 +613,21 @@ class Ekf(Filter):
         except np.linalg.LinAlgError:
             nis = float("inf")
         v_odo, w_odo = self._odo_velocity(z)
-        if self.slip.judge(t, v_odo, nis, len(z), w_odo, float(self.x[S.OM]), self.x[S.VEL]):
+        slipping = self.slip.judge(t, v_odo, nis, len(z), w_odo, float(self.x[S.OM]), self.x[S.VEL])
+        if slipping:
             self.odo_slipping += 1
             args = (self.r, lay.A, z, sigma * math.sqrt(s.odo_slip_inflate))
             y, Sm, gain = self._innovation(M.odometry, args)
+        self._learn_drift(t, dt, w_odo, slipping)
         self._fuse(y, gain)
         self.odo_fused += 1
         self._check()
+
+    def _learn_drift(self, t, dt, w_odo, slipping):
+        """The IMU yaw's drift against the wheels' yaw rate w_odo (rad/s, over dt s at t), when the
+        wheels measure it on their own (three or more)."""
+        if self.odo.n >= 3 and self._yaw is not None:
+            self.drift.learn(t, dt, w_odo, self._yaw, slipping)
 
     def _learn_slip(self, t, z):
         """Drive wheels with odo_learn_slip: while the camera's poses hold the filter (one fused in

@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from portable import mecanum
+from portable.angles import wrap
 from portable.settings import SettingsError
 
 
@@ -158,3 +159,53 @@ class SlipDetector:
             self.why = sign
             self.until = t + s.odo_slip_hold
         return self.slipping(t)
+
+
+class YawDrift:
+    """The IMU yaw's drift rate (rad/s), learnt against the wheels' yaw (the game rotation vector
+    drifts, the wheels' yaw rate integrated does not): the slope of d(t) = the IMU yaw's change -
+    the wheels' integrated yaw rate, a least-squares line over time forgetting with odo_drift_tau,
+    in use once it spans MIN_SPAN s. The IMU's yaw is fused with correction(t) taken out: the
+    learnt rate integrated (continuous when the rate is learnt again). Readings while the wheels
+    slip are left out, the IMU's yaw change over them too."""
+
+    MIN_SPAN = 10.0  # s
+
+    def __init__(self, s):
+        self.tau = s.odo_drift_tau
+        self.rate = 0.0  # rad/s, in use
+        self.d = 0.0  # rad: IMU yaw change less the wheels' yaw, since the first reading
+        self._prev = None  # raw IMU yaw (rad) of the previous reading kept
+        self._t0 = None  # s: time of the first reading kept (the line's origin)
+        self._sums = np.zeros(5)  # forgetting sums of 1, t, t^2, d, t d
+        self._d0, self._td = 0.0, 0.0  # the correction is _d0 + rate (t - _td)
+
+    def correction(self, t):
+        """What is taken out of the IMU's yaw at t (s): rad."""
+        return self._d0 + self.rate * (t - self._td)
+
+    def learn(self, t, dt, w_odo, yaw, slipping):
+        """One odometry reading at t (s, lasting dt s): the wheels' yaw rate w_odo (rad/s) and the
+        IMU's yaw then as fused (rad, the correction taken out)."""
+        if self.tau <= 0.0:
+            return
+        if slipping:
+            self._prev = None
+            return
+        raw = yaw + self.correction(t)
+        if self._prev is None:
+            self._prev = raw
+            if self._t0 is None:
+                self._t0 = t
+            return
+        self.d += wrap(raw - self._prev) - w_odo * dt
+        self._prev = raw
+        x = t - self._t0
+        self._sums *= math.exp(-dt / self.tau)
+        self._sums += (1.0, x, x * x, self.d, x * self.d)
+        n, sx, sxx, sy, sxy = self._sums
+        det = n * sxx - sx * sx
+        if x < self.MIN_SPAN or det <= 0.0:
+            return
+        self._d0, self._td = self.correction(t), t
+        self.rate = (n * sxy - sx * sy) / det

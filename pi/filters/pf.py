@@ -238,9 +238,11 @@ class ParticleFilter(Ekf):
         except np.linalg.LinAlgError:
             nis = float("inf")
         v_odo, w_odo = self._odo_velocity(z)
-        if self.slip.judge(t, v_odo, nis, len(z), w_odo, float(self.x[S.OM]), self.x[S.VEL]):
+        slipping = self.slip.judge(t, v_odo, nis, len(z), w_odo, float(self.x[S.OM]), self.x[S.VEL])
+        if slipping:
             self.odo_slipping += 1
             sigma = sigma * math.sqrt(s.odo_slip_inflate)
+        self._learn_drift(t, dt, w_odo, slipping)
         X = np.tile(self.x, (self.n, 1))
         X[:, list(_ROWS)] = self.p.T
         d2 = M.odometry_d2(X, self.r, lay.A, z, sigma)
