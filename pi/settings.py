@@ -74,7 +74,7 @@ FILTER = (
     ("odo_slip_dw", 0.3, 0.01, 100.0, "rad/s", "wheels and IMU yaw rate disagree by this: they slip"),
     ("odo_slip_hold", 0.3, 0.0, 10.0, "s", "slipping lasts this long after the last sign of it"),
     ("odo_slip_inflate", 1e4, 1.0, 1e8, "", "odometry variance x this while the wheels slip (the IMU carries)"),
-    ("odo_drift_tau", 60.0, 0.0, 10000.0, "s", "the IMU yaw's drift rate learnt against the wheels' yaw over this (0: not)"),
+    ("odo_drift_tau", 60.0, 0.0, 10000.0, "s", "IMU yaw drift learnt against the wheels' yaw over (0: off)"),
 )
 
 THESIS = (

@@ -2,6 +2,7 @@
 supervisor's differencing, the event log, the filters (lockstep, seeded, short)."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -87,3 +88,27 @@ def test_the_calibration_finds_each_tracking_wheels_diameter(tmp_path_factory):
     # right side of 1: a 2 % error is found, the simulator's 0.2 % is not.
     assert np.all(np.abs(scale - np.array(true)) < 0.015), (scale, true)
     assert np.all(np.sign(scale - 1.0) == np.sign(np.array(true) - 1.0)), (scale, true)
+
+
+def test_the_imu_yaw_drift_is_learnt_against_the_wheels_and_not_while_they_slip():
+    from pi.filters.odometry import YawDrift
+    from pi.settings import filter_settings
+    from portable.angles import wrap
+
+    rng = np.random.default_rng(7)
+    drift = YawDrift(filter_settings({"odo_drift_tau": 30.0}))
+    dt, rate, th = 0.01, 0.0007, 0.0
+    for k in range(4000):  # 40 s turning back and forth; the IMU's yaw drifts at rate
+        t = k * dt
+        w = 0.5 * math.sin(0.4 * t)
+        th += w * dt
+        slipping = 20.0 < t < 22.0
+        imu = (
+            th + rate * t + (1.0 if slipping else 0.0) + rng.normal(0, 0.003)
+        )  # a jump while slipping
+        w_odo = (round(th / 1e-4) - round((th - w * dt) / 1e-4)) * 1e-4 / dt  # quantised counts
+        drift.learn(t, dt, w_odo, wrap(imu - drift.correction(t)), slipping)
+        if k == 500:
+            assert drift.rate == 0.0  # not before it spans MIN_SPAN
+    assert drift.rate == pytest.approx(rate, abs=1e-4)
+    assert YawDrift(filter_settings({"odo_drift_tau": 0.0})).correction(5.0) == 0.0

@@ -55,13 +55,18 @@ def test_a_merge_replaces_the_rows_of_its_scenarios_and_keeps_the_rest(tmp_path)
     old = {"meta": {"commit": "old"}, "kidnap": kid,
            "results": [{"scenario": "a", "v": 1}, {"scenario": "b", "v": 2}]}  # fmt: skip
     (data / "eval.json").write_text(json.dumps(old))
-    (out / "summary.json").write_text(json.dumps([{"scenario": "b", "v": 3}, {"scenario": "c", "v": 4}]))
+    (out / "summary.json").write_text(
+        json.dumps([{"scenario": "b", "v": 3}, {"scenario": "c", "v": 4}])
+    )
     (out / "meta.json").write_text(json.dumps({"commit": "new"}))
     results.update(out, tmp_path / "no-bench", data=data, merge=True)
     rec = json.loads((data / "eval.json").read_text())
     assert rec["meta"] == {"commit": "old"} and rec["kidnap"] == kid
     assert [(r["scenario"], r["v"], r.get("meta")) for r in rec["results"]] == [
-        ("a", 1, None), ("b", 3, {"commit": "new"}), ("c", 4, {"commit": "new"})]
+        ("a", 1, None),
+        ("b", 3, {"commit": "new"}),
+        ("c", 4, {"commit": "new"}),
+    ]
 
 
 @pytest.mark.slow

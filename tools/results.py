@@ -183,8 +183,10 @@ def eval_odometry(rec):
     head = ["ekf", "without odometry", "drive-wheel encoders", "tracking wheels"]
     metas = [by[n]["meta"] for n in by if "meta" in by[n] and n.endswith(("_wheels", "_tracking"))]
     src = _source({"meta": metas[0]} if metas else rec, "python -m sim eval")
-    return _md(head, rows) + "\n\nLockstep, seeded; without odometry: the shipped `camera_blackout` " \
+    return (
+        _md(head, rows) + "\n\nLockstep, seeded; without odometry: the shipped `camera_blackout` "
         "(the same path). From %s." % src
+    )
 
 
 def _headline(rec):
