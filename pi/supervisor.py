@@ -164,6 +164,7 @@ class Supervisor:
         self.clockmap = ClockMap()
         self.odo_clock = ClockMap()  # the chassis board's clock (its odometry stamps)
         self._odo_last = None  # (local time s, counts) of the previous encoder reading
+        self._odo_cpr = None  # counts per wheel revolution the chassis board last sent
         try:
             os.makedirs(s.log_dir, exist_ok=True)
         except OSError as e:
@@ -475,6 +476,7 @@ class Supervisor:
         n, cpr = v[_ODO_N], v[_ODO_CPR]
         counts = v[_ODO_C : _ODO_C + min(n, schema.ODO_MAX)]
         last, self._odo_last = self._odo_last, (t, counts)
+        self._odo_cpr = cpr
         if not cpr > 0 or n > schema.ODO_MAX:
             self.counters["odo_bad"] += 1
             return
@@ -850,7 +852,24 @@ class Supervisor:
                        "camera_age_s": self.camera_age(now)},
             "counters": dict(self.counters),
             "clients": len(self.clients),
+            "odometry": self.odometry_status(now),
         }  # fmt: skip
+
+    def odometry_status(self, now):
+        """The encoders as the status shows them: each one's count, the reading's age (s), the
+        counts per revolution, readings fused and refused, the slip detector's and the IMU yaw
+        drift's state (None without encoders)."""
+        f = self.filter
+        if self._odo_last is None and not self.counters["odo_bad"]:
+            return None
+        t, counts = self._odo_last if self._odo_last is not None else (None, ())
+        slip, drift = getattr(f, "slip", None), getattr(f, "drift", None)
+        return {"counts": list(counts), "age_s": None if t is None else now - t,
+                "counts_per_rev": self._odo_cpr, "readings": self.counters["odo"],
+                "bad": self.counters["odo_bad"],
+                "slipping": bool(slip is not None and f.t is not None and slip.slipping(f.t)),
+                "slips": getattr(slip, "events", 0), "slip_why": getattr(slip, "why", None),
+                "imu_yaw_drift_rad_s": getattr(drift, "rate", None)}  # fmt: skip
 
     def _aged(self, name, d, now):
         """A board's status with its age (s) and stale: older than board_silent_s, it is what

@@ -137,7 +137,8 @@ class SafetyWatch:
 
 def run(sc, out_dir, progress=print, record=None):
     """Run a scenario; returns (truth array, supervisor log path, camera rig, wall seconds, the
-    program's motion records). record (a dict) gets "safety": SafetyWatch.record()."""
+    program's motion records). record (a dict) gets "safety": SafetyWatch.record() and "status":
+    the supervisor's status at the end."""
     wall0 = time.perf_counter()
     robot = Robot(sc)
     clock, world, emu = robot.clock, robot.world, robot.emu
@@ -207,6 +208,8 @@ def run(sc, out_dir, progress=print, record=None):
     truth = world.truth_array()
     if sup.recorder is not None:  # ground truth as its own topic of the MCAP recording
         sup.recorder.truth(truth)
+    if record is not None:
+        record["status"] = sup.status_reply(now())
     sup.close()
     if record is not None:
         record["safety"] = watch.record()

@@ -24,8 +24,13 @@ def _play(tmp_path_factory, name, **extra):
     path = tmp_path_factory.mktemp(name) / (name + ".json")
     path.write_text(json.dumps(dict(SHORT, **extra)))
     sc = scenario.load(str(path))
-    truth, log_path = lockstep.run(sc, str(path.parent / "out"), progress=None)[:2]
+    rec = {}
+    truth, log_path = lockstep.run(sc, str(path.parent / "out"), progress=None, record=rec)[:2]
+    _play.status[name] = rec["status"]
     return sc, truth, read_log(log_path)
+
+
+_play.status = {}  # name -> the supervisor's status at the end of its run
 
 
 @pytest.fixture(scope="module")
@@ -50,6 +55,9 @@ def test_the_encoders_reach_the_filter_and_the_log_replays_exactly(tracking):
     est = replay(log)
     n = complete_steps(log, est)
     assert compare(log.estimates[:n], est[:n]) == 0.0
+    st = _play.status["odo_tracking"]["odometry"]  # the status shows the counts
+    assert len(st["counts"]) == 3 and st["counts_per_rev"] == 8192 and st["bad"] == 0
+    assert max(abs(c) for c in st["counts"]) > 1000 and st["readings"] == len(odo)
 
 
 def test_tracking_wheels_bridge_a_blackout_far_better_than_the_imu(tracking):
