@@ -2,6 +2,7 @@
 supervisor's differencing, the event log, the filters (lockstep, seeded, short)."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -23,8 +24,13 @@ def _play(tmp_path_factory, name, **extra):
     path = tmp_path_factory.mktemp(name) / (name + ".json")
     path.write_text(json.dumps(dict(SHORT, **extra)))
     sc = scenario.load(str(path))
-    truth, log_path = lockstep.run(sc, str(path.parent / "out"), progress=None)[:2]
+    rec = {}
+    truth, log_path = lockstep.run(sc, str(path.parent / "out"), progress=None, record=rec)[:2]
+    _play.status[name] = rec["status"]
     return sc, truth, read_log(log_path)
+
+
+_play.status = {}  # name -> the supervisor's status at the end of its run
 
 
 @pytest.fixture(scope="module")
@@ -49,6 +55,9 @@ def test_the_encoders_reach_the_filter_and_the_log_replays_exactly(tracking):
     est = replay(log)
     n = complete_steps(log, est)
     assert compare(log.estimates[:n], est[:n]) == 0.0
+    st = _play.status["odo_tracking"]["odometry"]  # the status shows the counts
+    assert len(st["counts"]) == 3 and st["counts_per_rev"] == 8192 and st["bad"] == 0
+    assert max(abs(c) for c in st["counts"]) > 1000 and st["readings"] == len(odo)
 
 
 def test_tracking_wheels_bridge_a_blackout_far_better_than_the_imu(tracking):
@@ -87,3 +96,27 @@ def test_the_calibration_finds_each_tracking_wheels_diameter(tmp_path_factory):
     # right side of 1: a 2 % error is found, the simulator's 0.2 % is not.
     assert np.all(np.abs(scale - np.array(true)) < 0.015), (scale, true)
     assert np.all(np.sign(scale - 1.0) == np.sign(np.array(true) - 1.0)), (scale, true)
+
+
+def test_the_imu_yaw_drift_is_learnt_against_the_wheels_and_not_while_they_slip():
+    from pi.filters.odometry import YawDrift
+    from pi.settings import filter_settings
+    from portable.angles import wrap
+
+    rng = np.random.default_rng(7)
+    drift = YawDrift(filter_settings({"odo_drift_tau": 30.0}))
+    dt, rate, th = 0.01, 0.0007, 0.0
+    for k in range(4000):  # 40 s turning back and forth; the IMU's yaw drifts at rate
+        t = k * dt
+        w = 0.5 * math.sin(0.4 * t)
+        th += w * dt
+        slipping = 20.0 < t < 22.0
+        imu = (
+            th + rate * t + (1.0 if slipping else 0.0) + rng.normal(0, 0.003)
+        )  # a jump while slipping
+        w_odo = (round(th / 1e-4) - round((th - w * dt) / 1e-4)) * 1e-4 / dt  # quantised counts
+        drift.learn(t, dt, w_odo, wrap(imu - drift.correction(t)), slipping)
+        if k == 500:
+            assert drift.rate == 0.0  # not before it spans MIN_SPAN
+    assert drift.rate == pytest.approx(rate, abs=1e-4)
+    assert YawDrift(filter_settings({"odo_drift_tau": 0.0})).correction(5.0) == 0.0

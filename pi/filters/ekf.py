@@ -34,7 +34,7 @@ import numpy as np
 from pi.filters import process as M
 from pi.filters import state as S
 from pi.filters.horizon import Accumulator, Buffers
-from pi.filters.odometry import Layout, SlipDetector, SlipLearner
+from pi.filters.odometry import Layout, SlipDetector, SlipLearner, YawDrift
 from pi.filters.predictor import PX, PY, OutputPredictor
 from portable.angles import wrap
 
@@ -150,6 +150,7 @@ class Ekf(Filter):
         self.x = np.zeros(S.N)
         self.P = np.eye(S.N)
         self.t = None  # time of the EKF state, the fusion horizon (s)
+        self._t_full = None  # time of the last full EKF step when odometry steps came after it (s)
         self.initialized = False
         self._buf = Buffers()  # inputs not yet consumed by the EKF
         self._acc = Accumulator()  # IMU acceleration of the EKF step being accumulated
@@ -210,6 +211,7 @@ class Ekf(Filter):
         self.odo = Layout(s)  # the encoders' geometry (odo_kind 'none': no odometry is fused)
         self.slip = SlipDetector(s)
         self.slip_cal = SlipLearner(s)  # drive wheels: their slip, learnt while the camera sees
+        self.drift = YawDrift(s)  # the IMU yaw's drift rate, learnt against the wheels' yaw
         self.odo_fused = 0
         self.odo_slipping = 0  # odometry inputs fused with their noise inflated (the wheels slip)
 
@@ -225,6 +227,8 @@ class Ekf(Filter):
         if self._last_imu_t is not None and t <= self._last_imu_t:
             self._refuse("imu_not_newer")
             return
+        if self.odo.n:
+            yaw = wrap(yaw - self.drift.correction(t))  # the drift the wheels showed taken out
         yaw = self._continuous_yaw(t, yaw)
         c, s = self._ci, self._si
         bx = 1000.0 * (c * ax - s * ay)  # IMU frame -> body frame, mm/s^2
@@ -512,7 +516,16 @@ class Ekf(Filter):
                 continue
             self._track_accel_peak(t, math.hypot(bx - self.x[S.BX], by - self.x[S.BY]))
             self._commands_until(t)
-            self._odometry_until(t)
+            # Odometry inside this sample's interval: the state steps to its time first (a wheel
+            # speed fused at the wrong time is off by the acceleration x the gap, which the filter
+            # would take for a turned heading); the IMU's yaw is fused at the EKF's rate only.
+            for t_o, dt_o, revs in buf.odometry_until(t):
+                if acc.t < t_o and t - acc.t <= s.imu_timeout:
+                    if self._t_full is None:
+                        self._t_full = self.t
+                    acc.add(bx, by, yaw, t_o, s.imu_timeout)
+                    self._ekf_step(t_o, measure=False)
+                self._odo_step(t_o, dt_o, revs)
             # A camera pose captured inside this sample's interval: step exactly to its time.
             for t_c, z in buf.cameras_until(t):
                 if t_c > acc.t and t - acc.t > s.imu_timeout:
@@ -528,8 +541,9 @@ class Ekf(Filter):
                 self._camera_update(z)
                 self._last_cam_t = max(self._last_cam_t or t_c, t_c)
             acc.add(bx, by, yaw, t, s.imu_timeout)
-            if t - self.t >= step - STEP_SLACK:
+            if t - (self.t if self._t_full is None else self._t_full) >= step - STEP_SLACK:
                 self._ekf_step(t)
+                self._t_full = None
                 self._out.correct(self.x, self._k_ekf, self._k_in)
         # No IMU to carry the horizon (blackout): move it blind so measurements still fuse.
         if t_h > self.t and self._imu_stale(now):
@@ -553,8 +567,9 @@ class Ekf(Filter):
         self._accel_peak = max(mag, self._accel_peak * math.exp(-dt / self.s.zupt_accel_tau))
         self._accel_peak_t = t
 
-    def _ekf_step(self, t):
-        """Predict to t with the mean accumulated acceleration, then the IMU-yaw update."""
+    def _ekf_step(self, t, measure=True):
+        """Predict to t with the mean accumulated acceleration, then the IMU-yaw update (and the
+        standstill's) unless measure is False (a step to an odometry input's time)."""
         ax, ay, yaw = self._acc.take(self._yaw)
         if self.odo.n:
             th = self.x[S.TH]
@@ -568,6 +583,8 @@ class Ekf(Filter):
         if yaw is None:
             return
         self._yaw = yaw
+        if not measure:
+            return
         self._measure_scalar(M.imu_yaw, (yaw, self.s.imu_yaw_noise))
         if self._standstill(t):
             s = self.s
@@ -596,13 +613,21 @@ class Ekf(Filter):
         except np.linalg.LinAlgError:
             nis = float("inf")
         v_odo, w_odo = self._odo_velocity(z)
-        if self.slip.judge(t, v_odo, nis, len(z), w_odo, float(self.x[S.OM]), self.x[S.VEL]):
+        slipping = self.slip.judge(t, v_odo, nis, len(z), w_odo, float(self.x[S.OM]), self.x[S.VEL])
+        if slipping:
             self.odo_slipping += 1
             args = (self.r, lay.A, z, sigma * math.sqrt(s.odo_slip_inflate))
             y, Sm, gain = self._innovation(M.odometry, args)
+        self._learn_drift(t, dt, w_odo, slipping)
         self._fuse(y, gain)
         self.odo_fused += 1
         self._check()
+
+    def _learn_drift(self, t, dt, w_odo, slipping):
+        """The IMU yaw's drift against the wheels' yaw rate w_odo (rad/s, over dt s at t), when the
+        wheels measure it on their own (three or more)."""
+        if self.odo.n >= 3 and self._yaw is not None:
+            self.drift.learn(t, dt, w_odo, self._yaw, slipping)
 
     def _learn_slip(self, t, z):
         """Drive wheels with odo_learn_slip: while the camera's poses hold the filter (one fused in
@@ -678,6 +703,7 @@ class Ekf(Filter):
                 d[S.POS] += (speed * math.sqrt(self._dly[1])) ** 2
         self.P = np.diag(d)
         self.t = t
+        self._t_full = None
         self._acc.t = t
         self._acc.clear()
         self.initialized = True

@@ -193,8 +193,9 @@ class ParticleFilter(Ekf):
         else:
             p[PTH] = wrap(th + wz * dt)
 
-    def _ekf_step(self, t):
-        """One proposal step to t with the accumulated IMU (the scheduler's name for a step)."""
+    def _ekf_step(self, t, measure=True):
+        """One proposal step to t with the accumulated IMU (the scheduler's name for a step; the
+        particles' yaw follows the IMU's at every step, measure or not)."""
         ax, ay, yaw = self._acc.take(self._yaw)
         still = self._standstill(t)
         dt = t - self.t
@@ -245,9 +246,11 @@ class ParticleFilter(Ekf):
         except np.linalg.LinAlgError:
             nis = float("inf")
         v_odo, w_odo = self._odo_velocity(z)
-        if self.slip.judge(t, v_odo, nis, len(z), w_odo, float(self.x[S.OM]), self.x[S.VEL]):
+        slipping = self.slip.judge(t, v_odo, nis, len(z), w_odo, float(self.x[S.OM]), self.x[S.VEL])
+        if slipping:
             self.odo_slipping += 1
             sigma = sigma * math.sqrt(s.odo_slip_inflate)
+        self._learn_drift(t, dt, w_odo, slipping)
         X = np.tile(self.x, (self.n, 1))
         X[:, list(_ROWS)] = self.p.T
         d2 = M.odometry_d2(X, self.r, lay.A, z, sigma)
