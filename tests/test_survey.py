@@ -198,27 +198,28 @@ def test_plain_blob_rule_never_takes_a_marker_for_a_blob():
 
 
 def test_fast_detector_reads_markers_over_the_cut_between_its_two_bands():
-    # The reduced image is read as two bands that overlap by a sixth of its height each side of
-    # the middle: markers across the middle row up to a third of the frame tall are found, once.
-    # (Taller ones there are lost by both bands: the Locator's fallback to the tuned detector, for
-    # the markers it knows, covers those; docs/vision.md.)
+    # The reduced image is read as two bands cut at 0.4 of its height that overlap by a twelfth of
+    # it each side: markers over the cut up to a sixth of the frame tall are wholly in one band, the
+    # taller ones are found whole by the coarse pass; each is found once. Rows: the cut, the middle.
     d = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_250)
-    rng = np.random.default_rng(5)
-    img = np.clip(rng.normal(150, 12, (1080, 1920)), 0, 255).astype(np.uint8)
-    sides = {7: 30, 8: 60, 9: 120, 10: 200, 11: 330}  # id: side (px); all centred on row 540
-    x = 100
-    for mid, side in sides.items():
-        plate = np.full((side + side // 2,) * 2, 235, np.uint8)
-        m = side // 4
-        plate[m : m + side, m : m + side] = cv2.aruco.generateImageMarker(d, mid, side)
-        y = 540 - plate.shape[0] // 2 + (3 if side == 60 else 0)  # one a little off the row
-        img[y : y + plate.shape[0], x : x + plate.shape[0]] = plate
-        x += plate.shape[0] + 40
-    img = cv2.GaussianBlur(img, (0, 0), 0.8)
-    plain = cv2.aruco.ArucoDetector(d, cv2.aruco.DetectorParameters()).detectMarkers(img)[1]
-    assert sorted(plain.ravel()) == sorted(sides)
-    ours = Detector(d).detect(img)[1].ravel().tolist()
-    assert sorted(ours) == sorted(sides)  # each once, the 330 px one (0.31 of the height) too
+    sides = {7: 30, 8: 60, 9: 120, 10: 200, 11: 330}  # id: side (px); all centred on one row
+    for row in (432, 540):
+        rng = np.random.default_rng(5)
+        img = np.clip(rng.normal(150, 12, (1080, 1920)), 0, 255).astype(np.uint8)
+        x = 100
+        for mid, side in sides.items():
+            plate = np.full((side + side // 2,) * 2, 235, np.uint8)
+            m = side // 4
+            plate[m : m + side, m : m + side] = cv2.aruco.generateImageMarker(d, mid, side)
+            y = row - plate.shape[0] // 2 + (3 if side == 60 else 0)  # one a little off the row
+            img[y : y + plate.shape[0], x : x + plate.shape[0]] = plate
+            x += plate.shape[0] + 40
+        img = cv2.GaussianBlur(img, (0, 0), 0.8)
+        plain = cv2.aruco.ArucoDetector(d, cv2.aruco.DetectorParameters()).detectMarkers(img)[1]
+        assert sorted(plain.ravel()) == sorted(sides)
+        ours = Detector(d).detect(img)[1].ravel().tolist()
+        # each once, the 330 px one (0.31 of the height) too
+        assert sorted(ours) == sorted(sides), row
 
 
 def test_dictionary_override_and_ids_outside_the_dictionary(tmp_path, capsys):

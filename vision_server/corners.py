@@ -31,6 +31,7 @@ ITERATIONS = 1
 # of yaw error, cubic 0.05.
 INTERPOLATION = cv2.INTER_CUBIC
 _NEXT, _PREV = np.array([1, 2, 3, 0]), np.array([3, 0, 1, 2])  # side k+1 and side k-1 of side k
+_SIDES = np.arange(4)
 
 
 def refine(gray, corners, bits=4, calib=None):
@@ -84,18 +85,18 @@ def _edge_lines(g, c, bits, calib, at):
     reach = np.maximum(REACH * cell, 1.0)  # (4,)
     n_t = max(int(side.max() * (SPAN[1] - SPAN[0])), MIN_POINTS)
     n_off = 2 * int(np.ceil(reach.max() * 4)) + 1
-    ts = np.linspace(SPAN[0], SPAN[1], n_t)[None, :] * side[:, None]  # (4, n_t) px
-    u = np.linspace(-1.0, 1.0, n_off)
-    offs = u[None, :] * reach[:, None]  # (4, n_off) px
+    ts = (SPAN[0] + (SPAN[1] - SPAN[0]) / (n_t - 1) * np.arange(n_t))[None, :] * side[:, None]
+    offs = (np.arange(n_off) * (2.0 / (n_off - 1)) - 1.0)[None, :] * reach[:, None]  # (4, n_off) px
     pts = (
         c[:, None, None, :]
         + ts[:, :, None, None] * along[:, None, None, :]
         + offs[:, None, :, None] * normal[:, None, None, :]
     )  # (4, n_t, n_off, 2) fmt: skip
-    if pts.min() < 0 or pts[..., 0].max() > w - 1 or pts[..., 1].max() > h - 1:
+    flat = pts.reshape(-1, 2)
+    if flat.min() < 0 or np.any(flat.max(axis=0) > (w - 1, h - 1)):
         return None
-    flat = pts.reshape(1, -1, 2).astype(np.float32)
-    prof = cv2.remap(g, flat[..., 0], flat[..., 1], INTERPOLATION).reshape(4, n_t, n_off)
+    flat = flat.astype(np.float32)
+    prof = cv2.remap(g, flat[:, 0], flat[:, 1], INTERPOLATION).reshape(4, n_t, n_off)
     ends = np.sort(prof[:, :, [0, -1]], axis=1)  # np.median's figures, without its overhead
     mid = ends[:, [(n_t - 1) // 2, n_t // 2]].mean(axis=1)
     inner, outer = mid[:, 0], mid[:, 1]
@@ -107,13 +108,13 @@ def _edge_lines(g, c, bits, calib, at):
     if np.any(one.sum(axis=1) < max(MIN_POINTS, MIN_CLEAN * n_t)):
         return None
     j = np.argmax(up, axis=2)  # (4, n_t)
-    p0 = np.take_along_axis(p, j[..., None], axis=2)[..., 0]
-    p1 = np.take_along_axis(p, j[..., None] + 1, axis=2)[..., 0]
+    k, t = _SIDES[:, None], np.arange(n_t)[None, :]
+    p0, p1 = p[k, t, j], p[k, t, j + 1]
     step = offs[:, 1] - offs[:, 0]
     with np.errstate(divide="ignore", invalid="ignore"):
-        o = np.take_along_axis(offs, j, axis=1) + (-p0 / (p1 - p0)) * step[:, None]
-    edge = c[:, None, :] + ts[..., None] * along[:, None, :] + o[..., None] * normal[:, None, :]
-    edge = edge + at  # (4, n_t, 2) frame px
+        o = offs[k, j] + (-p0 / (p1 - p0)) * step[:, None]
+    base = (c + at)[:, None, :] + ts[..., None] * along[:, None, :]
+    edge = base + o[..., None] * normal[:, None, :]  # (4, n_t, 2) frame px
     if calib is not None:
         edge = calib.normalized(edge.reshape(-1, 2)).reshape(4, n_t, 2)
     return _fit_sides(edge, one)
@@ -123,29 +124,29 @@ def _fit_sides(pts, ok):
     """Lines (point (4, 2), unit direction (4, 2)) of the four sides' edge points pts (4, n, 2)
     where ok (4, n): total least squares, refitted without the points far off the first fit (a
     robot or a glint across the edge); None if a side has too few points left."""
-    w = ok.astype(np.float64)
+    pts = np.where(ok[..., None], pts, 0.0)  # the points not ok may be inf or nan: never used
+    keep = ok
+    rows = _SIDES
     for _ in range(2):
+        w = keep.astype(np.float64)
         n = w.sum(axis=1)
         if np.any(n < MIN_POINTS):
             return None
-        m = (pts * w[..., None]).sum(axis=1) / n[:, None]
-        d0 = np.where(ok[..., None], pts - m[:, None, :], 0.0) * w[..., None]
-        sxx = (d0[..., 0] ** 2).sum(axis=1)
-        syy = (d0[..., 1] ** 2).sum(axis=1)
-        sxy = (d0[..., 0] * d0[..., 1]).sum(axis=1)
-        ang = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # the principal axis of each 2x2 scatter
-        d = np.column_stack([np.cos(ang), np.sin(ang)])
-        r = np.abs(np.einsum("knj,kj->kn", np.where(ok[..., None], pts - m[:, None, :], 0.0),
-                             np.column_stack([-d[:, 1], d[:, 0]])))  # fmt: skip
-        srt = np.sort(np.where(w > 0, r, np.inf), axis=1)  # the valid ones first
-        lo, hi = ((n.astype(int) - 1) // 2)[:, None], (n.astype(int) // 2)[:, None]
-        med = 0.5 * (np.take_along_axis(srt, lo, 1) + np.take_along_axis(srt, hi, 1))[:, 0]
-        mad = 1.4826 * med
-        keep = (w > 0) & (r <= np.maximum(3.0 * mad, 1e-9)[:, None])
-        if np.array_equal(keep, w > 0):
+        m = np.einsum("knj,kn->kj", pts, w) / n[:, None]
+        d0 = (pts - m[:, None, :]) * w[..., None]
+        s = np.einsum("kni,knj->kij", d0, d0)  # each side's 2x2 scatter
+        ang = 0.5 * np.arctan2(2.0 * s[:, 0, 1], s[:, 0, 0] - s[:, 1, 1])  # its principal axis
+        cos, sin = np.cos(ang), np.sin(ang)
+        r = np.abs((pts[..., 1] - m[:, 1, None]) * cos[:, None]
+                   - (pts[..., 0] - m[:, 0, None]) * sin[:, None])  # fmt: skip
+        srt = np.sort(np.where(keep, r, np.inf), axis=1)  # the valid ones first
+        ni = n.astype(int)
+        med = 0.5 * (srt[rows, (ni - 1) // 2] + srt[rows, ni // 2])
+        again = keep & (r <= np.maximum(3.0 * 1.4826 * med, 1e-9)[:, None])
+        if np.array_equal(again, keep):
             break
-        w = keep.astype(np.float64)
-    return m, d
+        keep = again
+    return m, np.column_stack([cos, sin])
 
 
 def _meet(lines):

@@ -4,10 +4,13 @@ detector at full resolution in a mosaic of the candidates' regions (host).
 Where the time goes in cv2.aruco at 1080p: tracing the contours of three thresholded full-size images
 (tens of thousands of contours in a busy room). The candidate pass does that once, on an image scaled
 by `scale` (0.42 of the pixels at 0.65 on 1080p; smaller frames are reduced less, 720p not at all:
-their markers are already few pixels), blurred by half a reduced pixel first (a Gaussian and a
-bilinear resize: a third of INTER_AREA's time, as anti-aliased), read as two overlapping bands on
-two threads (OpenCV traces contours on one), and a coarse pass on half that image again (where a
-blurred, dim or unevenly lit border's edge is steep enough for the 3 px window: the plain detector
+their markers are already few pixels), blurred by about half a reduced pixel first (the 1-2-1
+kernel and a bilinear resize: as anti-aliased as INTER_AREA and a fifth of its time), read as two
+bands on two threads (OpenCV traces contours on one) that overlap by a twelfth of its height each
+side of the cut, and a coarse pass on half that image again (a 2 x 2 mean; run on the top band's
+thread after it, the cut being above the middle; where a blurred, dim or unevenly lit border's
+edge is steep enough for the 3 px window, and where a marker taller than the bands' overlap is
+found whole: the plain detector
 sees it with its 13 and 23 px windows). Both accept quads loosely (corners 4 % of the perimeter
 off the contour, sides down to 0.7 of the plain detector's smallest): they only propose. Every quad
 they find, decoded or rejected, is cut out of
@@ -18,8 +21,8 @@ window over the tiles whose candidates the first pass did not explain. Ids and c
 come from OpenCV at full resolution, as the plain detector's do; what can be lost is a small marker
 whose quad the reduced image does not show (a 25 px robot marker with a 1-2 px white margin merges
 with the robot behind it at some sampling phases: `make bench` counts these on shifted and rescaled
-copies of the real frames), and a marker taller than a third of the frame across its middle row
-(both bands cut it). Quads that decode in the reduced image at >= 8 px a cell are taken from it,
+copies of the real frames), and a marker over the cut taller than a sixth of the frame with a
+margin too thin for the coarse pass. Quads that decode in the reduced image at >= 8 px a cell are taken from it,
 their corners refined at full resolution. The Locator falls back to the tuned detector when this
 one misses a marker it knows is there.
 """
@@ -49,7 +52,11 @@ _DIRECT = 0.9  # a candidate scale above this saves too little: read the frame i
 _BIG_PX = 48  # a quad this large (reduced px, 8 px a cell) is decoded as well as at full size
 _SUBPIX_STOP = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 0.01)
 _GAP = 6  # px of flat grey between mosaic tiles
-_OVERLAP = 1 / 6  # of the reduced image's height, each side of the cut between its two bands
+# Of the reduced image's height, each side of the cut between its two bands: a marker up to a
+# sixth of the frame tall over the cut is wholly in one band; a taller one is found by the coarse
+# pass (>= 55 px there). 1/6 read a third of the image twice; 1/12 misses none more on the copies.
+_OVERLAP = 1 / 12
+_CUT = 0.4  # where the cut is, of the reduced image's height (the top band's thread has the coarse pass too)
 _MIN_SIDE_PX = 14.4  # smallest marker side the plain detector accepts at 1920 px (0.03 * 1920 / 4)
 
 
@@ -115,36 +122,37 @@ class Detector:
         """Quads (N, 4, 2) in full-frame pixels from the reduced-image pass, and their ids (-1:
         rejected). The reduced image is read as two overlapping bands on two threads (contour
         tracing is one thread's work in OpenCV): a quad over the cut is wholly in one band unless it
-        is taller than 2 x the overlap - 6 px (a third of the frame's height; OpenCV drops quads
-        within 3 px of an image's edge)."""
+        is taller than 2 x the overlap - 6 px (a sixth of the frame's height; OpenCV drops quads
+        within 3 px of an image's edge); the coarse pass sees the taller ones whole."""
         s = self.scale_for(gray.shape[1], gray.shape[0])
         small = gray if s >= 1.0 else reduce(gray, s)
+        s2 = s * COARSE
+        tiny = reduce(small, COARSE)
         hs = small.shape[0]
-        ov, cut = max(int(hs * _OVERLAP), 16), hs // 2
+        ov, cut = max(int(hs * _OVERLAP), 16), int(hs * _CUT)
         side = MIN_FRACTION * _MIN_SIDE_PX * max(gray.shape) / 1920.0  # full px
         for det, img_s, img_px in ((self.coarse[0], s, max(small.shape[1], cut + ov)),
                                    (self.coarse[1], s, max(small.shape[1], hs - cut + ov)),
-                                   (self.coarse2, s * COARSE, max(small.shape) * COARSE)):  # fmt: skip
+                                   (self.coarse2, s2, max(tiny.shape))):  # fmt: skip
             p = det.getDetectorParameters()
             p.minMarkerPerimeterRate = 4 * side * img_s / img_px
             det.setDetectorParameters(p)
+        # The worker reads the bottom band while this thread reads the top one and then the coarse
+        # pass's image (the cut is above the middle so that both threads have as many pixels).
         bottom = _BAND_WORKER.submit(self.coarse[1].detectMarkers, small[cut - ov :])
         found = [(0, self.coarse[0].detectMarkers(small[: cut + ov]))]
-        found.append((cut - ov, bottom.result()))
-        quads, ids = [], []
-        for y0, (corners, cid, rejected) in found:
-            cid = [] if cid is None else cid.ravel().tolist()
-            for q, i in zip(list(corners) + list(rejected), cid + [-1] * len(rejected)):
-                quads.append(np.asarray(q, np.float32).reshape(4, 2) + (0.0, y0))
-                ids.append(i)
-        # Pixel centres: a reduced pixel i covers full pixels [i/s, (i+1)/s).
-        quads = [(q + 0.5) / s - 0.5 for q in quads]
         # The coarse pass: half the reduced image, where a blurred, dim or unevenly lit border's
         # edge is steep enough for the 3 px window (the plain detector's 13 and 23 px windows see
         # it at full size). Its quads are read at full resolution (never decoded here).
-        s2 = s * COARSE
-        tiny = reduce(small, COARSE)
         corners, _cid, rejected = self._coarse2(tiny)
+        found.append((cut - ov, bottom.result()))
+        quads, ids = [], []
+        for y0, (cs, cid, rej) in found:
+            cid = [] if cid is None else cid.ravel().tolist()
+            for q, i in zip(list(cs) + list(rej), cid + [-1] * len(rej)):
+                # Pixel centres: a reduced pixel i covers full pixels [i/s, (i+1)/s).
+                quads.append((np.asarray(q, np.float32).reshape(4, 2) + (0.5, y0 + 0.5)) / s - 0.5)
+                ids.append(i)
         for q in list(corners) + list(rejected):
             quads.append((np.asarray(q, np.float32).reshape(4, 2) + 0.5) / s2 - 0.5)
             ids.append(-1)
@@ -235,11 +243,20 @@ _BAND_WORKER = ThreadPoolExecutor(1, thread_name_prefix="detect-band")
 
 
 def reduce(gray, s):
-    """gray scaled by s < 1: a Gaussian of half a reduced pixel (sigma 0.5 / s full px) against
-    aliasing, then bilinear sampling; a third the time of INTER_AREA at a scale like 0.65."""
-    sigma = 0.5 / s
-    k = 2 * int(math.ceil(2.5 * sigma)) + 1
-    blurred = cv2.GaussianBlur(gray, (k, k), sigma)
+    """gray scaled by s < 1, anti-aliased: a 2 x 2 (3 x 3 ...) mean where 1 / s is a whole number
+    (OpenCV's fast INTER_AREA path), else a blur of about half a reduced pixel and bilinear
+    sampling. Down to a scale of 0.6 the blur is the 1-2-1 kernel (sigma 0.71 full px where half a
+    reduced pixel is 0.77 at 0.65: OpenCV's fixed 3-tap path, a fifth of a 5-tap Gaussian's time at
+    1080p), below it a Gaussian of sigma 0.5 / s."""
+    inv = 1.0 / s
+    if abs(inv - round(inv)) < 1e-9:
+        return cv2.resize(gray, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
+    if s >= 0.6:
+        blurred = cv2.GaussianBlur(gray, (3, 3), 0)
+    else:
+        sigma = 0.5 / s
+        k = 2 * int(math.ceil(2.5 * sigma)) + 1
+        blurred = cv2.GaussianBlur(gray, (k, k), sigma)
     return cv2.resize(blurred, None, fx=s, fy=s, interpolation=cv2.INTER_LINEAR)
 
 
@@ -295,7 +312,8 @@ def _boxes(quads, w, h):
 
 
 def _merge(boxes):
-    """Boxes that mostly overlap merged into their union (one tile for the contours of one marker)."""
+    """Boxes that mostly overlap merged into their union (one tile for the contours of one marker):
+    each round joins every group of boxes linked by such overlaps, until none is left."""
     b = np.array(boxes, np.int64).reshape(-1, 4)
     while len(b) > 1:
         iw = np.minimum(b[:, None, 2], b[None, :, 2]) - np.maximum(b[:, None, 0], b[None, :, 0])
@@ -306,10 +324,15 @@ def _merge(boxes):
         np.fill_diagonal(hit, False)
         if not hit.any():
             break
-        i, j = np.argwhere(hit)[0]
-        b[i, :2] = np.minimum(b[i, :2], b[j, :2])
-        b[i, 2:] = np.maximum(b[i, 2:], b[j, 2:])
-        b = np.delete(b, j, axis=0)
+        group = np.arange(len(b))  # the smallest index linked to each box, by repeated hops
+        while True:
+            nxt = np.where(hit, group[None, :], group[:, None]).min(axis=1)
+            if np.array_equal(nxt, group):
+                break
+            group = nxt
+        keys = np.unique(group)
+        b = np.array([np.concatenate([b[group == k, :2].min(axis=0), b[group == k, 2:].max(axis=0)])
+                      for k in keys])  # fmt: skip
     return b.tolist()
 
 
