@@ -232,6 +232,10 @@ def _vision_row(bench):
         found = sum(len(x["plain_ids"]) for x in rr)
         parts = ["%.2fx the plain ArUco detector on %d real table photos, %d of %d markers missed"
                  % (speed, len(rr), missed, found)]  # fmt: skip
+        cp = v["real"].get("copies")
+        if cp:
+            parts[0] += ", %d of %d on %d moved and rescaled copies" % (
+                len(cp["missed"]), cp["plain_markers"], cp["copies"])  # fmt: skip
         for size in ("1280x720", "1920x1080"):
             plain = v[size + "_plain_default"]["median_ms"]
             parts.append("rendered %s: tracking %.1f ms median (%.1fx plain), full frame %.1f ms "

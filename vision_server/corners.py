@@ -11,6 +11,8 @@ corner is where two fitted edge lines meet. With a calibration the lines are fit
 normalised coordinates, where the straight edges of a flat marker are straight.
 """
 
+import math
+
 import cv2
 import numpy as np
 
@@ -30,7 +32,6 @@ ITERATIONS = 1
 # Of the image along the profiles: measured (sim.camera_map), linear interpolation left 0.07 deg RMS
 # of yaw error, cubic 0.05.
 INTERPOLATION = cv2.INTER_CUBIC
-_NEXT, _PREV = np.array([1, 2, 3, 0]), np.array([3, 0, 1, 2])  # side k+1 and side k-1 of side k
 _SIDES = np.arange(4)
 
 
@@ -39,63 +40,84 @@ def refine(gray, corners, bits=4, calib=None):
     given and False where the edges cannot be measured (low contrast, partly hidden, at the image
     edge). corners: (4, 2) px in OpenCV order; bits: the dictionary's marker size (cells a side,
     without the one-cell border); calib: lens.Calibration, to fit the lines undistorted (or None)."""
+    # Four corners: their own arithmetic in Python floats (numpy's per-call cost is most of the time
+    # on arrays this small), the profiles across the edges in numpy.
     c0 = np.asarray(corners, np.float64).reshape(4, 2)
-    if not np.all(np.isfinite(c0)):
+    pl = c0.tolist()
+    if not all(math.isfinite(v) for q in pl for v in q):
         return c0, False
-    cell = float(np.mean(np.linalg.norm(c0[_NEXT] - c0, axis=1))) / (bits + 2)
+    sides = [math.hypot(pl[k - 3][0] - pl[k][0], pl[k - 3][1] - pl[k][1]) for k in range(4)]
+    cell = (sum(sides) / 4.0) / (bits + 2)
     # The marker's neighbourhood only, in floats (the profiles are interpolated).
     h, w = gray.shape[:2]
-    pad = int(np.ceil(cell * (MAX_MOVE + REACH))) + 4
-    x0, y0 = np.maximum(np.floor(c0.min(axis=0)).astype(int) - pad, 0)
-    x1, y1 = np.minimum(np.ceil(c0.max(axis=0)).astype(int) + pad + 1, (w, h))
+    pad = int(math.ceil(cell * (MAX_MOVE + REACH))) + 4
+    xs, ys = [q[0] for q in pl], [q[1] for q in pl]
+    x0, y0 = max(math.floor(min(xs)) - pad, 0), max(math.floor(min(ys)) - pad, 0)
+    x1, y1 = min(math.ceil(max(xs)) + pad + 1, w), min(math.ceil(max(ys)) + pad + 1, h)
     if x1 - x0 < 8 or y1 - y0 < 8:
         return c0, False
     g = gray[y0:y1, x0:x1].astype(np.float32)
-    at = np.array([x0, y0], np.float64)
+    at = (float(x0), float(y0))
     c = c0
     for _ in range(ITERATIONS):
-        lines = _edge_lines(g, c - at, bits, calib, at)
+        lines = _edge_lines(g, [(x - at[0], y - at[1]) for x, y in c.tolist()], bits, calib, at)
         if lines is None:
             return c0, False
         c = _meet(lines)
+        if c is None:
+            return c0, False
         if calib is not None:
             c = calib.distort_normalized(c)
+        c = np.asarray(c, np.float64).reshape(4, 2)
         if not np.all(np.isfinite(c)):
             return c0, False
-    if np.max(np.linalg.norm(c - c0, axis=1)) > max(MAX_MOVE * cell, 1.0):
+    lim = max(MAX_MOVE * cell, 1.0)
+    if any(math.hypot(x - p[0], y - p[1]) > lim for (x, y), p in zip(c.tolist(), pl)):
         return c0, False
     return c, True
 
 
 def _edge_lines(g, c, bits, calib, at):
     """Per side k (corner k to k+1): a line (point, unit direction), or None if a side fails.
-    g: the image around the marker, whose pixel (0, 0) is the frame's pixel at; c: corners in g.
-    The four sides are measured together (one remap, one undistortion): the same profiles as one
-    side at a time, each side with as many profiles and samples as the longest needs."""
+    g: the image around the marker, whose pixel (0, 0) is the frame's pixel at (x, y); c: the four
+    corners in g [(x, y)]. The four sides are measured together (one remap, one undistortion): the
+    same profiles as one side at a time, each side with as many profiles and samples as the longest
+    needs."""
     h, w = g.shape[:2]
-    centre = c.mean(axis=0)
-    nxt = c[_NEXT]
-    side = np.linalg.norm(nxt - c, axis=1)  # (4,)
-    along = (nxt - c) / side[:, None]
-    normal = np.column_stack([along[:, 1], -along[:, 0]])
-    inward = np.einsum("ij,ij->i", centre - c, normal) > 0
-    normal[inward] *= -1.0  # outward, towards the white margin
+    cx, cy = sum(q[0] for q in c) / 4.0, sum(q[1] for q in c) / 4.0
+    side, along, normal = [], [], []
+    for k in range(4):
+        (xa, ya), (xb, yb) = c[k], c[k - 3]
+        n = math.hypot(xb - xa, yb - ya)
+        ax, ay = (xb - xa) / n, (yb - ya) / n
+        nx, ny = ay, -ax
+        if (cx - xa) * nx + (cy - ya) * ny > 0:
+            nx, ny = -nx, -ny  # outward, towards the white margin
+        side.append(n)
+        along.append((ax, ay))
+        normal.append((nx, ny))
     # The black border is a cell thick across a side: the neighbouring sides' cells.
-    cell = np.minimum(side[_NEXT], side[_PREV]) / (bits + 2)
-    reach = np.maximum(REACH * cell, 1.0)  # (4,)
-    n_t = max(int(side.max() * (SPAN[1] - SPAN[0])), MIN_POINTS)
-    n_off = 2 * int(np.ceil(reach.max() * 4)) + 1
+    reach = [max(REACH * min(side[k - 3], side[k - 1]) / (bits + 2), 1.0) for k in range(4)]
+    n_t = max(int(max(side) * (SPAN[1] - SPAN[0])), MIN_POINTS)
+    n_off = 2 * int(math.ceil(max(reach) * 4)) + 1
+    # The samples reach farthest at the ends of their span: all inside the image?
+    t0, t1 = SPAN[0], SPAN[0] + (SPAN[1] - SPAN[0]) / (n_t - 1) * (n_t - 1)
+    for (xa, ya), n, (ax, ay), (nx, ny), r in zip(c, side, along, normal, reach):
+        for t in (t0 * n, t1 * n):
+            for o in (-r, r):
+                x, y = xa + t * ax + o * nx, ya + t * ay + o * ny
+                if x < 0 or y < 0 or x > w - 1 or y > h - 1:
+                    return None
+    cc, side = np.array(c, np.float64), np.array(side)
+    along, normal, reach = np.array(along), np.array(normal), np.array(reach)
     ts = (SPAN[0] + (SPAN[1] - SPAN[0]) / (n_t - 1) * np.arange(n_t))[None, :] * side[:, None]
     offs = (np.arange(n_off) * (2.0 / (n_off - 1)) - 1.0)[None, :] * reach[:, None]  # (4, n_off) px
     pts = (
-        c[:, None, None, :]
+        cc[:, None, None, :]
         + ts[:, :, None, None] * along[:, None, None, :]
         + offs[:, None, :, None] * normal[:, None, None, :]
     )  # (4, n_t, n_off, 2) fmt: skip
-    flat = pts.reshape(-1, 2)
-    if flat.min() < 0 or np.any(flat.max(axis=0) > (w - 1, h - 1)):
-        return None
-    flat = flat.astype(np.float32)
+    flat = pts.reshape(-1, 2).astype(np.float32)
     prof = cv2.remap(g, flat[:, 0], flat[:, 1], INTERPOLATION).reshape(4, n_t, n_off)
     ends = np.sort(prof[:, :, [0, -1]], axis=1)  # np.median's figures, without its overhead
     mid = ends[:, [(n_t - 1) // 2, n_t // 2]].mean(axis=1)
@@ -111,9 +133,10 @@ def _edge_lines(g, c, bits, calib, at):
     k, t = _SIDES[:, None], np.arange(n_t)[None, :]
     p0, p1 = p[k, t, j], p[k, t, j + 1]
     step = offs[:, 1] - offs[:, 0]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        o = offs[k, j] + (-p0 / (p1 - p0)) * step[:, None]
-    base = (c + at)[:, None, :] + ts[..., None] * along[:, None, :]
+    den = p1 - p0  # > 0 where an edge was crossed; elsewhere the point is not used
+    frac = np.divide(-p0, den, out=np.zeros_like(den), where=den != 0)
+    o = offs[k, j] + frac * step[:, None]
+    base = (cc + at)[:, None, :] + ts[..., None] * along[:, None, :]
     edge = base + o[..., None] * normal[:, None, :]  # (4, n_t, 2) frame px
     if calib is not None:
         edge = calib.normalized(edge.reshape(-1, 2)).reshape(4, n_t, 2)
@@ -150,13 +173,15 @@ def _fit_sides(pts, ok):
 
 
 def _meet(lines):
-    """Corner k where side k-1 and side k meet: (4, 2), nan where they are parallel."""
-    m, d = lines
-    m1, d1 = m[_PREV], d[_PREV]  # side k-1
-    det = d1[:, 0] * (-d[:, 1]) - (-d[:, 0]) * d1[:, 1]
-    rhs = m - m1
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = (rhs[:, 0] * (-d[:, 1]) - (-d[:, 0]) * rhs[:, 1]) / det
-    out = m1 + s[:, None] * d1
-    out[np.abs(det) < 1e-9] = np.nan
+    """Corner k where side k-1 and side k meet: (4, 2) [(x, y)], None where two are parallel."""
+    m, d = (a.tolist() for a in lines)
+    out = []
+    for k in range(4):
+        (mx, my), (dx, dy) = m[k], d[k]
+        (ax, ay), (ex, ey) = m[k - 1], d[k - 1]  # side k-1
+        det = ex * (-dy) - (-dx) * ey
+        if abs(det) < 1e-9:
+            return None
+        s = ((mx - ax) * (-dy) - (-dx) * (my - ay)) / det
+        out.append((ax + s * ex, ay + s * ey))
     return out

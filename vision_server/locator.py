@@ -41,12 +41,6 @@ REUSE_PX = 0.5
 REUSE_VIEWS = 5  # ... once its average holds this many frames (reused corners are not averaged)
 
 
-def _unit(patch):
-    p = patch.astype(np.float32)
-    p -= p.mean()
-    return p / (p.std() + 1e-3)
-
-
 def _camera_moved(moved, seen):
     """The camera moved if at least two, and at least half, of the table markers seen moved."""
     return moved >= 2 and 2 * moved >= seen
@@ -119,12 +113,6 @@ class Locator:
         if corners == "edges":  # the edges give the corners: OpenCV's sub-pixel step is spent time
             p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
         self.detector = cv2.aruco.ArucoDetector(field.dictionary, p)
-        # Frames too small to reduce (720p): the whole frame with the tuned detector's 23 px window
-        # alone, then the tuned detector over the regions of the markers expected and not found.
-        p1 = detector_parameters(params)
-        p1.adaptiveThreshWinSizeMin = p1.adaptiveThreshWinSizeMax = p1.adaptiveThreshWinSizeMax
-        p1.cornerRefinementMethod = p.cornerRefinementMethod
-        self.first = cv2.aruco.ArucoDetector(field.dictionary, p1)
         self.fast = Detector(field.dictionary)  # full-frame search (vision_server/detect.py)
         # When the fast search misses a marker expected: OpenCV's three threshold windows, as the
         # plain detector, with sub-pixel corners (finds what it finds).
@@ -253,7 +241,7 @@ class Locator:
         res.camera_updated = True
 
     def _table_patches(self, gray):
-        """Keep the image around each averaged table marker (zero mean, unit spread) as it is now."""
+        """Keep the image around each averaged table marker as it is now."""
         h, w = gray.shape[:2]
         self._patches = {}
         for i, (acc, n, _odd) in self._corners.items():
@@ -261,7 +249,7 @@ class Locator:
             x0, y0 = np.maximum(np.floor(c.min(axis=0)).astype(int) - 3, 0)
             x1, y1 = np.minimum(np.ceil(c.max(axis=0)).astype(int) + 3, (w, h))
             if x1 - x0 >= 8 and y1 - y0 >= 8:
-                self._patches[i] = (x0, y0, x1, y1, _unit(gray[y0:y1, x0:x1]))
+                self._patches[i] = (x0, y0, x1, y1, gray[y0:y1, x0:x1].copy())
 
     def _table_moved(self, gray):
         """Between full frames: do most of the table markers' image patches no longer look as at the
@@ -269,7 +257,8 @@ class Locator:
         full frame then decides. One patch alone changing is a robot passing in front of it."""
         changed = 0
         for x0, y0, x1, y1, ref in self._patches.values():
-            if float(np.mean(ref * _unit(gray[y0:y1, x0:x1]))) < PATCH_NCC:
+            # Normalised correlation (zero mean, unit spread) of the patch now and then: one call.
+            if cv2.matchTemplate(gray[y0:y1, x0:x1], ref, cv2.TM_CCOEFF_NORMED)[0, 0] < PATCH_NCC:
                 changed += 1
         return _camera_moved(changed, len(self._patches))
 
@@ -299,7 +288,10 @@ class Locator:
                     dets.append(found)
         if full:
             self.counts["full"] += 1
-            corners, ids = self.detect_full(gray, t)
+            # A full frame measures the camera's effect on each robot afresh (its covariance where
+            # the robot is), whether or not the camera pose was solved again.
+            self._cam_cov = {}
+            corners, ids = self.detect_full(gray)
             self._update_camera(corners, ids, res)
             if self.table_check:
                 self._table_patches(gray)
@@ -324,26 +316,21 @@ class Locator:
         res.ms = (time.perf_counter() - t0) * 1000.0
         return res
 
-    def detect_full(self, gray, t=None):
-        """(corners, ids list) of the whole frame taken at t (s; None: when each track was last
-        seen). Frames the fast detector reduces (1080p and up): it, and OpenCV's detector with the
-        plain one's three windows as well when it misses a marker expected (any table marker of the
-        field, a tracked robot, one of ours): the fast one can lose small, foreshortened markers
-        (docs/vision.md, "Detection"). Smaller frames (720p): the tuned detector's 23 px window over
-        the frame, then the tuned detector over the region where each marker expected and not found
-        should be (a table marker where it was seen or where the camera pose puts it, a tracked
-        robot where its track predicts it), and over the whole frame for the expected ones of no
-        known region (as the fast detector's fallback: not again for a while if they stay unseen)."""
+    def detect_full(self, gray):
+        """(corners, ids list) of the whole frame: the fast detector (frames it reduces, 1080p and up),
+        and OpenCV's detector with the plain one's three windows as well when the fast one misses a
+        marker expected (any table marker of the field, a tracked robot, one of ours): the fast one
+        can lose small, foreshortened markers (docs/vision.md, "Detection")."""
         self._reused = set()
         fast = self.fast.reduces(gray.shape[1], gray.shape[0])
         if fast:
             corners, ids = self.fast.detect(gray)
         else:
-            # Measured: the plain detector's extra finds at 720p are small, oblique robot markers
-            # whose poses cost the filter more than they give (sim far_camera, seeds 2 and 3: ekf
-            # RMSE 28.8/28.7 mm with the tuned detector's, 31.2/33.0 with every marker the plain
-            # detector finds): the tuned detector's windows here.
-            corners, ids, _r = self.first.detectMarkers(gray)
+            # Frames too small to reduce (720p): the tuned detector, as before. Measured: the plain
+            # detector's extra finds there are small, oblique robot markers whose poses cost the
+            # filter more than they give (sim far_camera, seeds 2 and 3: ekf RMSE 28.8/28.7 mm with
+            # these, 31.2/33.0 with every marker the plain detector finds).
+            corners, ids, _r = self.detector.detectMarkers(gray)
             corners = list(corners)
         ids = [] if ids is None else ids.ravel().tolist()
         ours = {m for m, r in self.field.robots.items() if r.ours}
@@ -351,12 +338,10 @@ class Locator:
         # markers where a third is there to be found is a weak one), and every robot seen before.
         expected = set(self.field.markers) | set(self._corners) | set(self.tracks) | ours
         missing = frozenset(expected) - set(ids)
-        if not fast and missing:
-            missing = self._search_regions(gray, missing, t, corners, ids)
         futile, since = self._futile
-        if missing and (missing != futile or since >= _FUTILE_SKIP):
+        if fast and missing and (missing != futile or since >= _FUTILE_SKIP):
             self.counts["fallback"] += 1
-            c2, i2, _ = (self.recall if fast else self.detector).detectMarkers(gray)
+            c2, i2, _ = self.recall.detectMarkers(gray)
             have = set(ids)
             for c, i in zip(c2, [] if i2 is None else i2.ravel().tolist()):
                 if i not in have:
@@ -367,49 +352,6 @@ class Locator:
         else:
             self._futile = (futile, since + 1)
         return [self._refine(gray, c, i) for c, i in zip(corners, ids)], ids
-
-    def _search_regions(self, gray, missing, t, corners, ids):
-        """Read the region of each missing marker (ids) that has one with the tuned detector,
-        adding what it finds of them to corners and ids; the missing ones of no known region left."""
-        h, w = gray.shape[:2]
-        left = set()
-        for mid in sorted(missing):
-            box = self._region(mid, t)
-            if box is None:
-                left.add(mid)
-                continue
-            x0, y0 = max(int(box[0]), 0), max(int(box[1]), 0)
-            x1, y1 = min(int(math.ceil(box[2])), w), min(int(math.ceil(box[3])), h)
-            if x1 - x0 < 8 or y1 - y0 < 8:
-                continue  # out of the frame: not expected in it
-            found, fid, _ = self.detector.detectMarkers(gray[y0:y1, x0:x1])
-            for c, i in zip(found, [] if fid is None else fid.ravel().tolist()):
-                if i in missing and i not in ids:
-                    corners.append(c.reshape(1, 4, 2) + np.array([x0, y0], np.float32))
-                    ids.append(int(i))
-        return frozenset(left)
-
-    def _region(self, mid, t):
-        """(x0, y0, x1, y1) px where marker mid should be: a table marker's averaged corners, or its
-        corners projected by the camera pose, with half a side's margin; a tracked robot's
-        predicted region (as between full frames); None if unknown."""
-        if mid in self.field.markers:
-            acc = self._corners.get(mid)
-            if acc is not None:
-                c = acc[0] / acc[1]
-            elif self.camera is not None:
-                m = self.field.markers[mid]
-                c = self.calib.project(G.marker_corners(m.x, m.y, m.size, m.yaw),
-                                       self.camera.rvec, self.camera.tvec)  # fmt: skip
-            else:
-                return None
-            lo, hi = c.min(axis=0), c.max(axis=0)
-            pad = 0.5 * float(np.max(hi - lo)) + 4.0
-            return lo[0] - pad, lo[1] - pad, hi[0] + pad, hi[1] + pad
-        tr = self.tracks.get(mid)
-        if tr is None or self.camera is None:
-            return None
-        return self._roi_box(mid, tr, tr.t if t is None else t)
 
     def _refine(self, gray, c, mid=None):
         """A detection's corners (1, 4, 2) float32, measured from its edges (corner_method "edges");
@@ -437,8 +379,7 @@ class Locator:
             self._refined[key] = (c.copy(), out)
         return out
 
-    def _roi_box(self, mid, tr, t):
-        """(x0, y0, x1, y1) px of the region where track tr of robot mid should be at t (s)."""
+    def _detect_roi(self, gray, mid, tr, t):
         r = self.field.robot(mid)
         dt = max(0.0, t - tr.t)
         px, py = tr.pose.x + tr.vx * dt, tr.pose.y + tr.vy * dt
@@ -448,14 +389,9 @@ class Locator:
                         [px + m + abs(r.offset[0]), py + m + abs(r.offset[1]), r.height],
                         [px - m - abs(r.offset[0]), py + m + abs(r.offset[1]), r.height]])  # fmt: skip
         pix = self.calib.project(box, self.camera.rvec, self.camera.tvec)
-        lo, hi = pix.min(axis=0), pix.max(axis=0)
-        return lo[0], lo[1], hi[0], hi[1]
-
-    def _detect_roi(self, gray, mid, tr, t):
-        b = self._roi_box(mid, tr, t)
         h, w = gray.shape[:2]
-        x0, y0 = max(int(math.floor(b[0])), 0), max(int(math.floor(b[1])), 0)
-        x1, y1 = min(int(math.ceil(b[2])), w), min(int(math.ceil(b[3])), h)
+        x0, y0 = np.maximum(np.floor(pix.min(axis=0)).astype(int), 0)
+        x1, y1 = np.minimum(np.ceil(pix.max(axis=0)).astype(int), (w, h))
         if x1 - x0 < 8 or y1 - y0 < 8:
             return None
         corners, ids, _ = self.detector.detectMarkers(gray[y0:y1, x0:x1])
