@@ -275,8 +275,10 @@ def bench_section(name):
             return "(no `%s` bench recorded: `python -m tools.bench --only %s`, then --update)" % (
                 name, name)  # fmt: skip
         text = b.get("printed", "").strip("\n")
+        # Each section's own run (a partial update re-measures only some), else the recording's.
+        src = {"meta": b.get("meta") or rec.get("meta", {})}
         return "```\n%s\n```\n\nFrom %s; %.0f s." % (
-            text, _source(rec, "python -m tools.bench --only %s" % name), b.get("wall_s", 0))  # fmt: skip
+            text, _source(src, "python -m tools.bench --only %s" % name), b.get("wall_s", 0))  # fmt: skip
 
     return render
 
