@@ -270,6 +270,10 @@ def _vision_row(bench):
         found = sum(len(x["plain_ids"]) for x in rr)
         parts = ["%.2fx the plain ArUco detector on %d real table photos, %d of %d markers missed"
                  % (speed, len(rr), missed, found)]  # fmt: skip
+        cp = v["real"].get("copies")
+        if cp:
+            parts[0] += ", %d of %d on %d moved and rescaled copies" % (
+                len(cp["missed"]), cp["plain_markers"], cp["copies"])  # fmt: skip
         for size in ("1280x720", "1920x1080"):
             plain = v[size + "_plain_default"]["median_ms"]
             parts.append("rendered %s: tracking %.1f ms median (%.1fx plain), full frame %.1f ms "
@@ -309,8 +313,10 @@ def bench_section(name):
             return "(no `%s` bench recorded: `python -m tools.bench --only %s`, then --update)" % (
                 name, name)  # fmt: skip
         text = b.get("printed", "").strip("\n")
+        # Each section's own run (a partial update re-measures only some), else the recording's.
+        src = {"meta": b.get("meta") or rec.get("meta", {})}
         return "```\n%s\n```\n\nFrom %s; %.0f s." % (
-            text, _source(rec, "python -m tools.bench --only %s" % name), b.get("wall_s", 0))  # fmt: skip
+            text, _source(src, "python -m tools.bench --only %s" % name), b.get("wall_s", 0))  # fmt: skip
 
     return render
 

@@ -41,12 +41,6 @@ REUSE_PX = 0.5
 REUSE_VIEWS = 5  # ... once its average holds this many frames (reused corners are not averaged)
 
 
-def _unit(patch):
-    p = patch.astype(np.float32)
-    p -= p.mean()
-    return p / (p.std() + 1e-3)
-
-
 def _camera_moved(moved, seen):
     """The camera moved if at least two, and at least half, of the table markers seen moved."""
     return moved >= 2 and 2 * moved >= seen
@@ -182,6 +176,7 @@ class Locator:
         """
         moved = {}
         seen = []
+        fresh = False  # an average took a new view this frame
         for c, i in zip(corners, ids):
             i = int(i)
             if i not in self.field.markers:
@@ -193,12 +188,14 @@ class Locator:
                 acc[2] = 0  # the last measured corners again: nothing new to average
             elif acc is None:
                 self._corners[i] = [c.copy(), 1, 0]
+                fresh = True
             elif np.max(np.linalg.norm(acc[0] / acc[1] - c, axis=1)) > self.moved_px:
                 moved[i] = c
             else:
                 acc[0] += c
                 acc[1] = min(acc[1] + 1, 10**6)
                 acc[2] = 0
+                fresh = True
         res.table_markers = seen
         camera_moved = _camera_moved(len(moved), len(seen))
         if camera_moved:
@@ -216,12 +213,13 @@ class Locator:
         avg_ids = sorted(self._corners)
         if len(avg_ids) < 2:
             return
-        # Averages move slowly: solve again only at a re-check, after a move, or while few views.
+        # Averages move slowly: solve again only at a re-check, after a move, or while few views
+        # and a new one came (reused corners bring none: solving again would give the same pose).
         if (
             self.camera is not None
             and not moved
             and self.frames % self.recheck_every
-            and (self._corners[avg_ids[0]][1] > 5)
+            and (self._corners[avg_ids[0]][1] > 5 or not fresh)
         ):
             return
         avg = [self._corners[i][0] / self._corners[i][1] for i in avg_ids]
@@ -243,7 +241,7 @@ class Locator:
         res.camera_updated = True
 
     def _table_patches(self, gray):
-        """Keep the image around each averaged table marker (zero mean, unit spread) as it is now."""
+        """Keep the image around each averaged table marker as it is now."""
         h, w = gray.shape[:2]
         self._patches = {}
         for i, (acc, n, _odd) in self._corners.items():
@@ -251,7 +249,7 @@ class Locator:
             x0, y0 = np.maximum(np.floor(c.min(axis=0)).astype(int) - 3, 0)
             x1, y1 = np.minimum(np.ceil(c.max(axis=0)).astype(int) + 3, (w, h))
             if x1 - x0 >= 8 and y1 - y0 >= 8:
-                self._patches[i] = (x0, y0, x1, y1, _unit(gray[y0:y1, x0:x1]))
+                self._patches[i] = (x0, y0, x1, y1, gray[y0:y1, x0:x1].copy())
 
     def _table_moved(self, gray):
         """Between full frames: do most of the table markers' image patches no longer look as at the
@@ -259,7 +257,8 @@ class Locator:
         full frame then decides. One patch alone changing is a robot passing in front of it."""
         changed = 0
         for x0, y0, x1, y1, ref in self._patches.values():
-            if float(np.mean(ref * _unit(gray[y0:y1, x0:x1]))) < PATCH_NCC:
+            # Normalised correlation (zero mean, unit spread) of the patch now and then: one call.
+            if cv2.matchTemplate(gray[y0:y1, x0:x1], ref, cv2.TM_CCOEFF_NORMED)[0, 0] < PATCH_NCC:
                 changed += 1
         return _camera_moved(changed, len(self._patches))
 
@@ -289,6 +288,9 @@ class Locator:
                     dets.append(found)
         if full:
             self.counts["full"] += 1
+            # A full frame measures the camera's effect on each robot afresh (its covariance where
+            # the robot is), whether or not the camera pose was solved again.
+            self._cam_cov = {}
             corners, ids = self.detect_full(gray)
             self._update_camera(corners, ids, res)
             if self.table_check:
