@@ -301,7 +301,11 @@ def readme_measured(recs):
         ["marker detection", _vision_row(be["bench"]), "`python -m tools.bench --only vision`"],
     ]  # fmt: skip
     return _md(["what", "figure", "command"], rows) + (
-        "\n\nRecorded: %s; %s." % (_source(ev, "make eval"), _source(be, "make bench"))
+        "\n\nRecorded: %s; %s."  # the table's one bench figure is the vision section's, its own run
+        % (
+            _source(ev, "make eval"),
+            _source(be["bench"].get("vision", be), "python -m tools.bench --only vision"),
+        )  # fmt: skip
     )
 
 
