@@ -201,15 +201,18 @@ class Stack:
     `systemctl stop` does on the robot) while the boards keep running."""
 
     def __init__(self, sc, out_dir, duration_s, api_port=None, live=False, supervisor=True,
-                 camera=None, filter_overrides=None, vision_nice=0):  # fmt: skip
+                 camera=None, filter_overrides=None, supervisor_overrides=None,
+                 vision_nice=0):  # fmt: skip
         """Start every part; duration_s: s of wall time the parts run for (None: until close());
         api_port: the supervisor's API port (None: any free one); camera: {"resolution": [w, h],
         "fps": Hz} for the rendered frames (default RESOLUTION, at most FPS_MAX); filter_overrides:
-        [filter] settings over the scenario's; vision_nice: the vision server's niceness (a
+        [filter] settings over the scenario's; supervisor_overrides: [supervisor] settings over the
+        run's; vision_nice: the vision server's niceness (a
         starved CPU then slows the camera, not the world's physics or the supervisor's loop)."""
         os.makedirs(out_dir, exist_ok=True)
         self.sc, self.out_dir, self.live = sc, out_dir, live
         self.filter_overrides = dict(filter_overrides or {})
+        self.supervisor_overrides = dict(supervisor_overrides or {})
         self.env = dict(os.environ, PYTHONPATH=ROOT)
         self.duration_s = duration_s
         self.calib = os.path.join(out_dir, "sim_camera.toml")
@@ -265,6 +268,7 @@ class Stack:
         sup_cfg.update(chassis_port=self.info["chassis"], lift_port=self.info["lift_imu"],
                        udp_port=self.udp_port, api_port=self.api_port, reopen_s=0.2,
                        hmac_key_file=self.key_path)  # fmt: skip
+        sup_cfg.update(self.supervisor_overrides)
         self.live_port = self.compat_port = None
         if self.live:  # the Foxglove live view and an MCAP recording
             self.live_port = 8765 if _port_free(8765) else free_port()

@@ -30,11 +30,17 @@ DEFAULT_SCENARIO = os.path.join(os.path.dirname(os.path.abspath(__file__)), "san
 API_PORT = 5006  # the supervisor's default api_port: pi.client finds it with no --port
 POSE_WAIT_S = 60.0  # s the sandbox waits for its first fused pose before it gives up
 # The sandbox renders its camera on the same CPU as everything else: smaller, slower frames than a
-# realtime run, a fusion horizon with room for a loaded laptop's processing time, and 3 s without
-# a camera pose before the pose is degraded (a busy laptop starves the vision server for a while).
+# realtime run; a fusion horizon and a pose age limit with room for a loaded laptop's processing
+# time (a pose the supervisor would refuse as stale at 0.4 s old can still be fused; one older
+# than the horizon is counted "too old" by the filter, whose status names the setting to raise);
+# and 3 s without a camera pose before the pose is degraded (a busy laptop starves the vision
+# server for a while).
 CAMERA = {"resolution": [960, 540], "fps": 10.0}
 FILTER = {"horizon_margin": 0.5, "cam_timeout": 3.0}  # s, s
-VISION_NICE = 10  # a busy laptop slows the camera first, not the world's physics or the supervisor
+SUPERVISOR = {"max_pose_age_ms": 1200.0}  # ms
+# A busy laptop slows the camera first, not the world's physics or the supervisor; 5, not more: a
+# CPU-bound neighbour (a build, a test run) at niceness 0 would take all but a tenth of a core.
+VISION_NICE = 5
 
 
 def _link(target, path):
@@ -150,7 +156,8 @@ def main(argv=None):
     signal.signal(signal.SIGTERM, lambda *_a: stop.set())
     print("sandbox: starting the boards, the vision server and the supervisor ...", flush=True)
     stack = Stack(sc, out_dir, None, api_port=port or None, live=args.live, camera=CAMERA,
-                  filter_overrides=FILTER, vision_nice=VISION_NICE)  # fmt: skip
+                  filter_overrides=FILTER, supervisor_overrides=SUPERVISOR,
+                  vision_nice=VISION_NICE)  # fmt: skip
     try:
         _link(stack.info["chassis"], os.path.join(out_dir, "chassis.tty"))
         _link(stack.info["lift_imu"], os.path.join(out_dir, "lift_imu.tty"))

@@ -1,5 +1,8 @@
 """Fixtures shared by the test files (CPython).
 
+`realtime`: a test that runs the stack in real time (its parts racing the wall clock, as on the
+robot) gets the CPU before the lockstep work of the other xdist workers while it runs.
+
 `shipped_run(name)`: the shipped scenario `name` played whole in lockstep with its own seed, exactly
 as `python -m sim eval` plays it. Each is played once per test session, whichever test file asks
 first, and shared by every test that asks again, on every xdist worker (a file lock: a worker that
@@ -9,6 +12,7 @@ asks while another plays it waits for that run instead of playing it twice).
 import fcntl
 import json
 import os
+import sys
 
 import pytest
 
@@ -40,7 +44,8 @@ def pytest_collection_modifyitems(config, items):
     """Which tests share a worker under `pytest -n N --dist loadgroup` (make test): a slow test with
     no module-scoped fixture is a unit of its own (the long scenario runs spread over the workers);
     every other test stays with its file (a module fixture is then built once). Long runs first; a
-    file's other tests stay together (in one process too, its module fixtures are built once)."""
+    file's other tests stay together (in one process too, its module fixtures are built once). The
+    realtime tests share one unit."""
     alone = {id(item): _alone(item) for item in items}
     first = {}  # a file's tests that stay together go where the most urgent of them goes
     for item in items:
@@ -50,7 +55,62 @@ def pytest_collection_modifyitems(config, items):
     items.sort(key=lambda it: _order(it) if alone[id(it)] else first[it.module.__name__])
     for item in items:
         it = item.nodeid if alone[id(item)] else item.module.__name__
+        if "realtime" in getattr(item, "fixturenames", ()):
+            it = "realtime"  # one worker, one at a time: none lowers another's stack
         item.add_marker(pytest.mark.xdist_group(it))
+
+
+def _tree(root_pid, skip_pid):
+    """Pids of root_pid's descendants, without skip_pid and its own descendants (Linux /proc)."""
+    kids = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open("/proc/%s/stat" % d) as f:
+                    ppid = int(f.read().rpartition(")")[2].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue  # gone meanwhile
+            kids.setdefault(ppid, []).append(int(d))
+    out, todo = [], list(kids.get(root_pid, ()))
+    while todo:
+        pid = todo.pop()
+        if pid != skip_pid:
+            out.append(pid)
+            todo += kids.get(pid, ())
+    return out
+
+
+REALTIME_NICE = 19  # the other workers' threads while a realtime test runs: leftover CPU only
+
+
+@pytest.fixture
+def realtime():
+    """The other xdist workers (and their children, each thread) at niceness 19 while the test
+    runs, back to what they were after (where the system lets a process lower a niceness again:
+    as root; else they stay low for the rest of the session, which costs only their order)."""
+    if not os.environ.get("PYTEST_XDIST_WORKER") or not sys.platform.startswith("linux"):
+        yield
+        return
+    old = {}
+    for pid in _tree(os.getppid(), os.getpid()):
+        try:
+            tids = [int(t) for t in os.listdir("/proc/%d/task" % pid)]
+        except OSError:
+            continue
+        for tid in tids:
+            try:
+                old[tid] = os.getpriority(os.PRIO_PROCESS, tid)
+                os.setpriority(os.PRIO_PROCESS, tid, max(old[tid], REALTIME_NICE))
+            except OSError:
+                old.pop(tid, None)  # ended meanwhile, or not ours
+    try:
+        yield
+    finally:
+        for tid, nice in old.items():
+            try:
+                os.setpriority(os.PRIO_PROCESS, tid, nice)
+            except OSError:
+                pass  # ended, or no right to lower it again
 
 
 def _shared_dir(tmp_path_factory):

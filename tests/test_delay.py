@@ -69,6 +69,40 @@ def test_frame_clock_counts_drops_and_is_not_bent_by_bursts():
     assert "dropped %d" % fc.dropped in fc.text()
 
 
+def _busy_server(arr, seed, work=(0.03, 0.12)):
+    """The frames a server takes when each costs work s (uniform) and it takes the newest that
+    arrived meanwhile: (taken positions, frames skipped before each)."""
+    rng = np.random.default_rng(seed)
+    taken, skips, free, last = [], [], 0.0, -1
+    for i in range(len(arr)):
+        newest = i if i + 1 == len(arr) or arr[i + 1] > free else None
+        if newest is None:
+            continue  # a newer frame is there by the time the server is free
+        taken.append(i)
+        skips.append(i - last - 1 if last >= 0 else 0)
+        last = i
+        free = max(free, arr[i]) + rng.uniform(*work)
+    return np.array(taken), skips
+
+
+def test_a_busy_server_that_skips_frames_keeps_the_capture_clock_when_it_counts_them():
+    """A laptop slower than the phone takes the newest frame and skips the rest: told how many it
+    skipped, the clock stamps as if it saw them all; guessing them as drops, it does not."""
+    caps, arr = _phone(6, jit=0.02)
+    taken, skips = _busy_server(arr, 6)
+    assert sum(skips) > 0.5 * len(taken)  # the server really is behind
+    told, guessed = FrameClock(), FrameClock()
+    st_told = np.array([told.arrive(arr[i], k) for i, k in zip(taken, skips)])
+    st_guess = np.array([guessed.arrive(arr[i]) for i in taken])
+    c, raw = caps[taken], arr[taken] - caps[taken]
+    fit, bad = (st_told - c)[100:], (st_guess - c)[100:]
+    assert abs(told.period - PERIOD) < 0.05e-3
+    assert fit.std() < 0.5 * raw[100:].std()
+    assert told.skipped == sum(skips) and told.dropped == 0
+    assert "skipped %d" % told.skipped in told.text()
+    assert bad.std() > 2.0 * fit.std()  # what the count buys (the test would see it lost)
+
+
 def test_frame_clock_with_45ms_jitter_halves_the_timing_noise():
     caps, arr = _phone(4, jit=0.045)
     _fc, st = _stamps(arr)

@@ -268,13 +268,20 @@ class Sandbox:
             rest, _ = self.p.communicate(timeout=40)
             self.out.append(rest)
         except (OSError, subprocess.TimeoutExpired):
+            # Still running 40 s after Ctrl-C: say which parts did not end (then end them).
+            left = subprocess.run(
+                ["ps", "-o", "pid,stat,wchan:24,args", "--no-headers", "-g", str(self.p.pid)],
+                capture_output=True,
+                text=True,
+            ).stdout
             os.killpg(self.p.pid, signal.SIGKILL)
-            self.p.wait()
+            self.out.append(self.p.communicate()[0] or "")  # what it printed meanwhile
+            self.out.append("\n[the test: still running 40 s after Ctrl-C:\n%s]" % left)
         return self.p.returncode, "".join(self.out)
 
 
 @pytest.mark.slow
-def test_sandbox_blocks_run_against_a_sandbox(tmp_path):
+def test_sandbox_blocks_run_against_a_sandbox(tmp_path, realtime):
     """One sandbox for every `sandbox` block (bring-up's first steps, the robot program of
     motion.md): the supervisor stopped for the ones that speak to a board themselves."""
     blocks = [b for b in BLOCKS if b.kind == "sandbox"]

@@ -92,7 +92,7 @@ def test_cli_run_writes_json_and_plot_and_rejects_bad_scenarios(tmp_path, capsys
 
 
 @pytest.mark.slow
-def test_realtime_mode_runs_end_to_end_over_real_transports(tmp_path):
+def test_realtime_mode_runs_end_to_end_over_real_transports(tmp_path, realtime):
     sc = scenario.load("thesis_forward")
     sc["segments"] = [{"vx": 300.0, "vy": 0.0, "wz_deg": 0.0, "t": 2.0, "stop": False},
                       {"vx": 0.0, "vy": 0.0, "wz_deg": 0.0, "t": 1.5, "stop": True}]  # fmt: skip

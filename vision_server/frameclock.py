@@ -8,11 +8,14 @@ envelope of the window's residuals a - k P (a low quantile: late and held frames
 and never drag it). The stamp is the capture time plus the floor latency with the jitter taken out;
 that floor is what the filter's cam_delay must be (pi learns it online).
 
-k is the arrival order plus the frames the phone dropped. With a jitter larger than the period one
-frame cannot tell a drop; the run of frames after it can: a drop shifts every later residual up by
-one period. A two-sided CUSUM on the residuals (clipped, so bursts do not count) finds the shift,
-and the frames since it started are re-indexed. The period is the median of slopes across half the
-window (Theil-Sen), robust to bursts and to a frame indexed one off.
+k is the arrival order plus the frames skipped and the frames the phone dropped. Skipped frames are
+known: they arrived, but the server was still busy with an older one and took the newest (a slow
+or loaded laptop); the caller says how many, so they never have to be found. Dropped frames never
+arrived. With a jitter larger than the period one frame cannot tell a drop; the run of frames
+after it can: a drop shifts every later residual up by one period. A two-sided CUSUM on the
+residuals (clipped, so bursts do not count) finds the shift, and the frames since it started are
+re-indexed. The period is the median of slopes across half the window (Theil-Sen), robust to
+bursts and to a frame indexed one off.
 """
 
 WINDOW = 300  # frames in the fit (10 s at 30 fps): the phone's clock is steady
@@ -51,17 +54,21 @@ class FrameClock:
         self.jitter = 0.0  # s: robust spread (1.48 MAD) of the residuals
         self.frames = 0
         self.dropped = 0
+        self.skipped = 0
         self._k = []  # capture indices in the window
         self._a = []  # their arrival times (s)
         self._last = None
         self._up = self._down = 0.0  # CUSUM sums (s)
         self._up_from = self._down_from = 0  # window position where each sum last left zero
 
-    def arrive(self, t):
-        """Frame arriving at t (s); returns its stamp (s), t itself until the fit has started."""
+    def arrive(self, t, skipped=0):
+        """Frame arriving at t (s), skipped: frames that arrived since the last call and were not
+        passed on; returns its stamp (s), t itself until the fit has started."""
         if self._last is not None and t < self._last:
             t = self._last  # an out-of-order clock reading: order is what we trust
-        k = self._k[-1] + 1 if self._k else 0
+        skipped = max(0, int(skipped)) if self._k else 0
+        self.skipped += skipped
+        k = self._k[-1] + 1 + skipped if self._k else 0
         self._k.append(k)
         self._a.append(t)
         self._last = t
@@ -124,14 +131,18 @@ class FrameClock:
         self.jitter = 1.4826 * _median([abs(r - self.t_med) for r in res])
 
     def status(self):
-        """Fitted period (ms), fps, residual jitter (ms), frames seen and dropped."""
+        """Fitted period (ms), fps, residual jitter (ms), frames seen, dropped (never arrived) and
+        skipped (arrived while the server was busy)."""
         per = self.period * 1000.0 if self.period else float("nan")
         return {"period_ms": per, "fps": 1000.0 / per if self.period else 0.0,
                 "jitter_ms": self.jitter * 1000.0, "frames": self.frames,
-                "dropped": self.dropped}  # fmt: skip
+                "dropped": self.dropped, "skipped": self.skipped}  # fmt: skip
 
     def text(self):
         """One line for the status print and the preview."""
         st = self.status()
-        return "clock %.2f ms (%.2f fps), jitter %.1f ms, dropped %d" % (
+        text = "clock %.2f ms (%.2f fps), jitter %.1f ms, dropped %d" % (
             st["period_ms"], st["fps"], st["jitter_ms"], st["dropped"])  # fmt: skip
+        if st["skipped"]:
+            text += ", skipped %d (busy)" % st["skipped"]
+        return text

@@ -32,6 +32,7 @@ class Server:
         self.frames = self.poses = self.bad_size = 0
         self.warned_weak = self.probed = False
         self.last_refused = self.last_status = None
+        self.last_index = None  # the source's index of the newest frame stamped
         self.t_report = time.monotonic()
 
     def run(self, duration_s=None):
@@ -88,7 +89,12 @@ class Server:
             self.out("run: camera pose WEAK (%s): poses are sent with the sigma it adds"
                      % "; ".join(res.camera.weak_reasons), flush=True)  # fmt: skip
         self.warned_weak = res.camera.weak if res.camera_updated else self.warned_weak
-        t_stamp = self.fclock.arrive(f.t) if self.fclock is not None else f.t
+        # Frames that arrived since the last one stamped and were not (the source kept only the
+        # newest while we were busy, or one of another size) count on the capture clock: known,
+        # not a drop to find.
+        skipped = 0 if self.last_index is None else max(0, f.index - self.last_index - 1)
+        self.last_index = f.index
+        t_stamp = self.fclock.arrive(f.t, skipped) if self.fclock is not None else f.t
         for p in res.robots:
             self.sender.send(p, t_stamp)
             self.poses += 1
