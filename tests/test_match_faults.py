@@ -265,7 +265,9 @@ def test_with_the_log_disk_full_the_robot_drives_and_localises_for_a_minute(tmp_
            {"vx": -300.0, "vy": 0.0, "t": 2.0}, {"vx": 0.0, "vy": -300.0, "t": 2.0},
            {"stop": 2.0}]  # fmt: skip
     f = tmp_path / "full.json"
-    f.write_text(json.dumps({"start": {"x": 1200, "y": 800, "theta_deg": 0}, "segments": seg * 6}))
+    cam = {"resolution": [1280, 720], "fps": 15.0}  # the logging is judged, not the camera: cheaper
+    f.write_text(json.dumps({"start": {"x": 1200, "y": 800, "theta_deg": 0}, "segments": seg * 6,
+                             "camera": cam}))  # fmt: skip
     truth, _log, _cam, _wall, _m = lockstep.run(scenario.load(str(f)), str(tmp_path), None)
     assert disk.refused >= 1
     t_fail = min(t for t, _p, why, _w in rec if why)
