@@ -116,14 +116,19 @@ def test_the_check_finds_a_dead_encoder():
 
 def _pty_world(robot, pty, stop, for_s=None):
     """The simulated chassis on a pty, paced by the wall clock, until stop (or for_s s of wall
-    time: then the pty closes, as an unplugged board's port does)."""
+    time after the first bytes from the other end, so the check is mid-way on a loaded machine
+    too: then the pty closes, as an unplugged board's port does)."""
     t0 = time.monotonic()
-    while not stop.is_set() and (for_s is None or time.monotonic() - t0 < for_s):
+    t_first = None  # wall time of the first bytes the check sent
+    while not stop.is_set() and (
+        for_s is None or t_first is None or time.monotonic() - t_first < for_s
+    ):
         target = int((time.monotonic() - t0) * 1e6)
         while robot.clock.now_us < target:
             robot.clock.advance_us(min(1000, target - robot.clock.now_us))
             data = pty.uart.read()
             if data:
+                t_first = time.monotonic() if t_first is None else t_first
                 robot.chassis.uart.sim_feed(data)
             out = robot.chassis.uart.sim_take()
             if out:
@@ -164,7 +169,7 @@ def test_a_port_that_vanishes_mid_check_is_exit_2_naming_it(capsys):
     robot = _robot()
     pty = PtyPair()
     stop = threading.Event()
-    # the board answers for 1.5 s of wall time, then its port goes away
+    # the board answers for 1.5 s of wall time after the check's first frame, then its port goes away
     th = threading.Thread(target=_pty_world, args=(robot, pty, stop, 1.5), daemon=True)
     th.start()
     try:
