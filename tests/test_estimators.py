@@ -10,7 +10,7 @@ from pi.filters import registry
 from pi.filters import state as S
 from pi.filters.pf import systematic_resample
 from pi.filters.runner import errors, run
-from pi.filters.ukf import mean_of, sigma_points, transition_points, weights
+from pi.filters.ukf import POINTS, mean_of, sigma_points, transition_points, weights
 from pi.settings import SettingsError, check_config
 from sim import kidnap
 from sim.trajectory import Segment, events, generate
@@ -116,6 +116,22 @@ def test_the_vectorised_transition_is_the_models_transition():
     Y = transition_points(X, 0.01, 300.0, -200.0)
     for xi, yi in zip(X, Y):
         assert np.allclose(M.transition(xi, 0.01, 300.0, -200.0)[0], yi)
+
+
+def test_the_ukfs_vectorised_residuals_are_the_measurement_functions():
+    rng = np.random.default_rng(5)
+    X = rng.normal(scale=300.0, size=(21, S.N))
+    X[:, S.TH] = rng.uniform(-math.pi, math.pi, 21)
+    X[:, S.PSI] = rng.uniform(-math.pi, math.pi, 21)
+    X[:, S.OM] = rng.normal(scale=2.0, size=21)
+    args = {M.imu_yaw: (3.1, 0.01), M.commanded_twist: ((12.0, -30.0), 250.0, -80.0, 1.2, 5.0, 0.1),
+            M.zero_velocity: (2.0, 0.01)}  # fmt: skip
+    assert set(args) == set(POINTS)
+    for fn, batch in POINTS.items():
+        Y = batch(X, *args[fn])
+        assert Y.shape == (21, len(fn(X[0], *args[fn])[0]))
+        for xi, yi in zip(X, Y):
+            assert np.allclose(fn(xi, *args[fn])[0], yi, rtol=1e-12, atol=1e-9), fn.__name__
 
 
 def test_systematic_resampling_keeps_each_particle_in_proportion():

@@ -29,6 +29,34 @@ _RESIDUAL_ANGLES = {
 }
 
 
+def _imu_yaw_points(X, yaw, sigma):
+    """M.imu_yaw's residual at every row of X at once, (n, 1)."""
+    return wrap(yaw - (X[:, S.TH] - X[:, S.PSI]))[:, None]
+
+
+def _twist_points(X, r, vx, vy, wz, sigma_v, sigma_omega):
+    """M.commanded_twist's residual at every row of X at once, (n, 3)."""
+    th, om = X[:, S.TH], X[:, S.OM]
+    c, sn = np.cos(th), np.sin(th)
+    rx, ry = r
+    return np.stack([vx - (c * X[:, S.VX] + sn * X[:, S.VY] + om * ry),
+                     vy - (-sn * X[:, S.VX] + c * X[:, S.VY] - om * rx), wz - om], axis=1)  # fmt: skip
+
+
+def _zero_velocity_points(X, sigma_v, sigma_omega):
+    """M.zero_velocity's residual at every row of X at once, (n, 3)."""
+    return -X[:, [S.VX, S.VY, S.OM]]
+
+
+# The frequent measurements' residuals over all sigma points in one numpy pass (the others run
+# the measurement function once a point); tests/test_ukf.py holds each to its function.
+POINTS = {
+    M.imu_yaw: _imu_yaw_points,
+    M.commanded_twist: _twist_points,
+    M.zero_velocity: _zero_velocity_points,
+}
+
+
 def weights(n, alpha, beta, kappa):
     """(lambda, Wm (2n+1,), Wc (2n+1,)) of the scaled unscented transform."""
     lam = alpha * alpha * (n + kappa) - n
@@ -121,7 +149,8 @@ class Ukf(Ekf):
         """(mean residual, S = P_yy + R, (P_xy, S)) of fn(x, *args) over the sigma points."""
         X = sigma_points(self.x, self.P, self._c)
         _y0, _H, R = fn(self.x, *args)  # R at the mean (the camera's grows with speed)
-        Y = np.array([fn(xi, *args)[0] for xi in X])
+        batch = POINTS.get(fn)
+        Y = batch(X, *args) if batch else np.array([fn(xi, *args)[0] for xi in X])
         ang = _RESIDUAL_ANGLES.get(fn, ())
         y = mean_of(Y, self._wm, ang)
         DY = deviations(Y, y, ang)
