@@ -124,14 +124,18 @@ def test_the_ukfs_vectorised_residuals_are_the_measurement_functions():
     X[:, S.TH] = rng.uniform(-math.pi, math.pi, 21)
     X[:, S.PSI] = rng.uniform(-math.pi, math.pi, 21)
     X[:, S.OM] = rng.normal(scale=2.0, size=21)
-    args = {M.imu_yaw: (3.1, 0.01), M.commanded_twist: ((12.0, -30.0), 250.0, -80.0, 1.2, 5.0, 0.1),
-            M.zero_velocity: (2.0, 0.01)}  # fmt: skip
-    assert set(args) == set(POINTS)
-    for fn, batch in POINTS.items():
-        Y = batch(X, *args[fn])
-        assert Y.shape == (21, len(fn(X[0], *args[fn])[0]))
+    X[:, S.DLY] = rng.uniform(0.0, 0.3, 21)
+    r, cam = (12.0, -30.0), (900.0, 1200.0, -3.0, 1.5, 0.01, 0.02)
+    cases = [(M.imu_yaw, (3.1, 0.01)), (M.commanded_twist, (r, 250.0, -80.0, 1.2, 5.0, 0.1)),
+             (M.zero_velocity, (2.0, 0.01)), (M.camera_pose, (r, cam[:3]) + cam[3:]),
+             (M.camera_pose, (r, cam[:3]) + cam[3:] + (0.15,)),  # the delay learnt
+             (M.camera_pose, (r, cam[:3]) + cam[3:] + (0.15, 0.12))]  # fmt: skip
+    assert {fn for fn, _a in cases} == set(POINTS)
+    for fn, args in cases:
+        Y = POINTS[fn](X, *args)
+        assert Y.shape == (21, len(fn(X[0], *args)[0]))
         for xi, yi in zip(X, Y):
-            assert np.allclose(fn(xi, *args[fn])[0], yi, rtol=1e-12, atol=1e-9), fn.__name__
+            assert np.allclose(fn(xi, *args)[0], yi, rtol=1e-12, atol=1e-9), fn.__name__
 
 
 def test_systematic_resampling_keeps_each_particle_in_proportion():
