@@ -5,9 +5,10 @@ Ukf is Ekf (pi/filters/ekf.py) with its four math hooks replaced: the scheduler,
 the re-initialisation and the output predictor are the EKF's. Predict: 2N+1 sigma points of (x, P)
 go through the model's transition f (pi/filters/process.py, no Jacobian used), their weighted mean and
 spread plus Q are the new (x, P). Update: each measurement function of pi/filters/process.py gives the
-residual z - h(X_i) at every sigma point (its R from the mean); mean residual, S = P_yy + R, P_xy,
-K = P_xy S^-1. Angles (theta, psi, and the angle rows of a residual) are averaged as wrapped
-differences from the central point, so a spread across +-pi averages to the right side.
+residual z - h(X_i) at every sigma point (its R from the mean; all but odometry through POINTS
+below, every point in one numpy pass); mean residual, S = P_yy + R, P_xy, K = P_xy S^-1. Angles
+(theta, psi, and the angle rows of a residual) are averaged as wrapped differences from the
+central point, so a spread across +-pi averages to the right side.
 Sigma points: the scaled set (Van der Merwe), lambda = alpha^2 (N + kappa) - N.
 """
 
