@@ -38,8 +38,9 @@ POSE_WAIT_S = 60.0  # s the sandbox waits for its first fused pose before it giv
 CAMERA = {"resolution": [960, 540], "fps": 10.0}
 FILTER = {"horizon_margin": 0.5, "cam_timeout": 3.0}  # s, s
 SUPERVISOR = {"max_pose_age_ms": 1200.0}  # ms
-# A busy laptop slows the camera first, not the world's physics or the supervisor; 5, not more: a
-# CPU-bound neighbour (a build, a test run) at niceness 0 would take all but a tenth of a core.
+# A busy laptop slows the camera first, not the world's physics or the supervisor; 5, not more: at
+# 10 the scheduler's weights leave it about a tenth of a core beside a CPU-bound neighbour (a
+# build, a test run) at niceness 0.
 VISION_NICE = 5
 
 

@@ -5,7 +5,9 @@ Frames: p, v at the IMU's point in the table frame (mm, mm/s); theta the robot's
 IMU's lever arm in the body frame (mm); the robot centre is p - R(theta) r. A measurement function
 takes the state and the measured values and returns y = z - h(x) (angles wrapped), H = dh/dx and
 R, the measurement's covariance; tests/test_jacobians.py checks every H and F by finite differences.
-Adding a measurement: write it here, call Ekf._update(*measurement(...)) at its time (pi/filters/ekf.py).
+Adding a measurement: write it here, call Ekf._update(*measurement(...)) at its time (pi/filters/ekf.py);
+a NAME_rows(X, ...) beside it (the residual at every row of states X at once) lets the UKF take all
+its sigma points in one pass (pi/filters/ukf.py POINTS).
 """
 
 import math
@@ -115,6 +117,11 @@ def imu_yaw(x, yaw, sigma):
     return np.array([wrap(yaw - (x[S.TH] - x[S.PSI]))]), H, np.array([[sigma * sigma]])
 
 
+def imu_yaw_rows(X, yaw, sigma):
+    """imu_yaw()'s residual at every row of states X (n, N) at once, (n, 1)."""
+    return wrap(yaw - (X[:, S.TH] - X[:, S.PSI]))[:, None]
+
+
 def camera_pose(x, r, z, sigma_xy, sigma_theta, time_sigma, d_used=None, frozen_delay=None):
     """Camera pose z = (x, y, theta) of the centre (mm, rad, table), fused at the capture time its
     delay estimate d_used (s) gave: h = (p - R(theta) r, theta) - (x[DLY] - d_used) (v_c, omega).
@@ -154,11 +161,33 @@ def camera_pose(x, r, z, sigma_xy, sigma_theta, time_sigma, d_used=None, frozen_
     return y, H, R
 
 
+def camera_pose_rows(X, r, z, sigma_xy, sigma_theta, time_sigma, d_used=None, frozen_delay=None):
+    """camera_pose()'s residual at every row of states X (n, N) at once, (n, 3)."""
+    th, om = X[:, S.TH], X[:, S.OM]
+    c, sn = np.cos(th), np.sin(th)
+    rx, ry = r
+    lx, ly = c * rx - sn * ry, sn * rx + c * ry  # the lever arm in the table frame
+    vx, vy = X[:, S.VX] + om * ly, X[:, S.VY] - om * lx  # the centre's velocity
+    dly = X[:, S.DLY] if frozen_delay is None else frozen_delay
+    dd = 0.0 if d_used is None else dly - d_used
+    return np.stack([z[0] - (X[:, S.PX] - lx - dd * vx), z[1] - (X[:, S.PY] - ly - dd * vy),
+                     wrap(z[2] - (th - dd * om))], axis=1)  # fmt: skip
+
+
 def commanded_twist(x, r, vx, vy, wz, sigma_v, sigma_omega):
     """Commanded body twist (mm/s, mm/s, rad/s) of the centre: h = (R^T v - om J r, om)."""
     t, H = body_twist(x, r)
     y = np.array([vx, vy, wz]) - t
     return y, H, np.diag([sigma_v * sigma_v, sigma_v * sigma_v, sigma_omega * sigma_omega])
+
+
+def commanded_twist_rows(X, r, vx, vy, wz, sigma_v, sigma_omega):
+    """commanded_twist()'s residual at every row of states X (n, N) at once, (n, 3)."""
+    th, om = X[:, S.TH], X[:, S.OM]
+    c, sn = np.cos(th), np.sin(th)
+    rx, ry = r
+    return np.stack([vx - (c * X[:, S.VX] + sn * X[:, S.VY] + om * ry),
+                     vy - (-sn * X[:, S.VX] + c * X[:, S.VY] - om * rx), wz - om], axis=1)  # fmt: skip
 
 
 def body_twist(x, r):
@@ -204,6 +233,11 @@ def zero_velocity(x, sigma_v, sigma_omega):
     H[2, S.OM] = 1.0
     y = -x[[S.VX, S.VY, S.OM]]
     return y, H, np.diag([sigma_v * sigma_v, sigma_v * sigma_v, sigma_omega**2])
+
+
+def zero_velocity_rows(X, sigma_v, sigma_omega):
+    """zero_velocity()'s residual at every row of states X (n, N) at once, (n, 3)."""
+    return -X[:, [S.VX, S.VY, S.OM]]
 
 
 MEASUREMENTS = ("imu_yaw", "camera_pose", "commanded_twist", "odometry", "zero_velocity")

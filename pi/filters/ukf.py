@@ -30,45 +30,14 @@ _RESIDUAL_ANGLES = {
 }
 
 
-def _imu_yaw_points(X, yaw, sigma):
-    """M.imu_yaw's residual at every row of X at once, (n, 1)."""
-    return wrap(yaw - (X[:, S.TH] - X[:, S.PSI]))[:, None]
-
-
-def _twist_points(X, r, vx, vy, wz, sigma_v, sigma_omega):
-    """M.commanded_twist's residual at every row of X at once, (n, 3)."""
-    th, om = X[:, S.TH], X[:, S.OM]
-    c, sn = np.cos(th), np.sin(th)
-    rx, ry = r
-    return np.stack([vx - (c * X[:, S.VX] + sn * X[:, S.VY] + om * ry),
-                     vy - (-sn * X[:, S.VX] + c * X[:, S.VY] - om * rx), wz - om], axis=1)  # fmt: skip
-
-
-def _camera_points(X, r, z, sigma_xy, sigma_theta, time_sigma, d_used=None, frozen_delay=None):
-    """M.camera_pose's residual at every row of X at once, (n, 3)."""
-    th, om = X[:, S.TH], X[:, S.OM]
-    c, sn = np.cos(th), np.sin(th)
-    rx, ry = r
-    lx, ly = c * rx - sn * ry, sn * rx + c * ry  # the lever arm in the table frame
-    vx, vy = X[:, S.VX] + om * ly, X[:, S.VY] - om * lx  # the centre's velocity
-    dly = X[:, S.DLY] if frozen_delay is None else frozen_delay
-    dd = 0.0 if d_used is None else dly - d_used
-    return np.stack([z[0] - (X[:, S.PX] - lx - dd * vx), z[1] - (X[:, S.PY] - ly - dd * vy),
-                     wrap(z[2] - (th - dd * om))], axis=1)  # fmt: skip
-
-
-def _zero_velocity_points(X, sigma_v, sigma_omega):
-    """M.zero_velocity's residual at every row of X at once, (n, 3)."""
-    return -X[:, [S.VX, S.VY, S.OM]]
-
-
-# The frequent measurements' residuals over all sigma points in one numpy pass (the others run
-# the measurement function once a point); tests/test_ukf.py holds each to its function.
+# The residuals at every sigma point in one numpy pass (pi/filters/process.py's row versions; the
+# measurements without one, odometry, run once a point); tests/test_estimators.py holds each to
+# its measurement function.
 POINTS = {
-    M.imu_yaw: _imu_yaw_points,
-    M.commanded_twist: _twist_points,
-    M.camera_pose: _camera_points,
-    M.zero_velocity: _zero_velocity_points,
+    M.imu_yaw: M.imu_yaw_rows,
+    M.commanded_twist: M.commanded_twist_rows,
+    M.camera_pose: M.camera_pose_rows,
+    M.zero_velocity: M.zero_velocity_rows,
 }
 
 
